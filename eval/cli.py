@@ -1,0 +1,132 @@
+"""``graspenvs-eval``: rollout evaluation with the A² metrics.
+
+Examples::
+
+    graspenvs-eval --task pick --split seen --policy oracle --proposer antipodal --runs 15 --out results/pick_seen
+    graspenvs-eval --task pick --episodes 20 --seed 7 --policy random --out results/random_scenes
+    graspenvs-eval catalogue --split unseen          # print the object catalogue
+    graspenvs-eval make-cases --task pick             # regenerate the committed benchmark cases
+
+Results stream to ``OUT/episodes.jsonl`` (one line per finished episode); ``OUT/summary.json`` is
+recomputed from those records at the end. Re-running with the same ``--out`` resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from eval.executor import InProcessExecutor, Job, LocalProcessExecutor
+from eval.metrics import summarise
+from eval.records import EpisodeLog, write_summary
+from eval.rollout import EpisodeSpec, run_job
+from eval.table import print_results
+
+TASK_ENV_IDS = {"pick": "graspenvs/ClutterPick-v0"}
+BENCHMARK_SEED = 1234  # A²'s seed; run r of a case uses seed BENCHMARK_SEED + r
+
+
+def _episode_specs(args) -> list[EpisodeSpec]:
+    from graspenvs.cases import load_cases
+
+    if args.episodes is not None:
+        return [EpisodeSpec(key=f"random/seed{args.seed}/ep{e:04d}", task=args.task, split=args.split,
+                            case_id=f"random_{args.split}", run=e, seed=args.seed + e)
+                for e in range(args.episodes)]
+    cases = load_cases(args.task, args.split)
+    if args.max_cases is not None:
+        cases = cases[: args.max_cases]
+    return [EpisodeSpec(key=f"{c.case_id}/run{r:02d}", task=args.task, split=args.split, case_id=c.case_id,
+                        run=r, seed=args.seed + r, scene=c.to_dict())
+            for c in cases for r in range(args.runs)]
+
+
+def run_eval(args) -> dict[str, Any]:
+    out = Path(args.out)
+    log = EpisodeLog(out)
+    env_kwargs = {"split": args.split, "camera_width": args.camera_size, "camera_height": args.camera_size}
+    if args.episodes is not None:
+        env_kwargs["num_objects"] = args.num_objects
+    cfg = {"env_id": TASK_ENV_IDS[args.task], "env_kwargs": env_kwargs, "policy": args.policy,
+           "proposer": args.proposer}
+    specs = _episode_specs(args)
+    log.check_or_write_meta({"task": args.task, "split": args.split, "policy": args.policy,
+                             "proposer": args.proposer, "runs": args.runs, "seed": args.seed,
+                             "episodes": args.episodes, "max_cases": args.max_cases, "env": cfg})
+    done = log.done_keys()
+    todo = [Job(s.key, {"cfg": cfg, "spec": s.__dict__}) for s in specs if s.key not in done]
+    if done:
+        print(f"resuming {out}: {len(done)} episodes already recorded, {len(todo)} to run", file=sys.stderr)
+    executor = LocalProcessExecutor(args.workers) if args.workers > 1 else InProcessExecutor()
+    t0 = time.perf_counter()
+    with tqdm(total=len(specs), initial=len(specs) - len(todo), desc=f"{args.task}/{args.split}",
+              unit="ep", file=sys.stderr, dynamic_ncols=True) as bar:
+        for record in executor.map_unordered(run_job, todo):
+            log.append(record)
+            bar.update(1)
+            bar.set_postfix(success=f"{sum(r['success'] for r in log.load())}/{len(log)}")
+    keys = {s.key for s in specs}
+    records = [r for r in log.load() if r["key"] in keys]
+    summary = summarise(records)
+    summary.update(task=args.task, split=args.split, policy=args.policy, proposer=args.proposer,
+                   run_wall_time_s=round(time.perf_counter() - t0, 2))
+    write_summary(out, summary)
+    print_results(summary, f"{args.task} / {args.split} — policy {args.policy}, proposer {args.proposer}")
+    print(f"episodes: {out / 'episodes.jsonl'}   summary: {out / 'summary.json'}")
+    return summary
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="graspenvs-eval", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", choices=sorted(TASK_ENV_IDS), default="pick")
+    p.add_argument("--split", choices=["seen", "unseen"], default="seen")
+    p.add_argument("--policy", choices=["oracle", "random", "top_score"], default="oracle")
+    p.add_argument("--proposer", default="antipodal", help="grasp proposer (default: antipodal)")
+    p.add_argument("--runs", type=int, default=15, help="runs per benchmark case (A²: 15)")
+    p.add_argument("--max-cases", type=int, default=None, help="evaluate only the first N cases")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="instead of the benchmark cases, run N fresh random scenes")
+    p.add_argument("--num-objects", type=int, default=15, help="objects per fresh random scene")
+    p.add_argument("--seed", type=int, default=BENCHMARK_SEED)
+    p.add_argument("--camera-size", type=int, default=128, help="camera width = height (pixels)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (one simulator each)")
+    p.add_argument("--out", required=True, help="results directory (resumed if it exists)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "catalogue":
+        from graspenvs.objects import catalogue_table, load_catalogue
+
+        ap = argparse.ArgumentParser(prog="graspenvs-eval catalogue")
+        ap.add_argument("--object-set", default="procedural")
+        ap.add_argument("--split", choices=["seen", "unseen"], default=None)
+        a = ap.parse_args(argv[1:])
+        print(catalogue_table(load_catalogue(a.object_set), split=a.split))
+        return 0
+    if argv and argv[0] == "make-cases":
+        from graspenvs.cases import make_cases_cli
+
+        return make_cases_cli(argv[1:])
+    args = _parser().parse_args(argv)
+    for name in ("runs", "workers", "camera_size"):
+        if getattr(args, name) < 1:
+            raise SystemExit(f"--{name.replace('_', '-')} must be >= 1")
+    try:
+        run_eval(args)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished episodes are in {args.out}/episodes.jsonl; "
+              "re-run the same command to resume", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

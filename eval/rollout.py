@@ -1,0 +1,114 @@
+"""One episode, end to end: env observation → proposer → proposals → policy → env.step → record.
+
+The record layout is documented in :mod:`eval.records`; all numbers come from the env's ``info``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from eval.executor import Job
+from graspenvs.scene import ClutterScene
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """What to run: a benchmark case (``scene``) or a fresh random scene from ``seed``."""
+
+    key: str
+    task: str
+    split: str
+    case_id: str
+    run: int
+    seed: int
+    scene: dict | None = None  # ClutterScene.to_dict() for benchmark cases
+
+
+def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: str,
+                proposer_name: str) -> dict[str, Any]:
+    """Run one pick episode and return its record (see :mod:`eval.records`)."""
+    t0 = time.perf_counter()
+    options = {"scene": ClutterScene.from_dict(spec.scene)} if spec.scene is not None else None
+    obs, info = env.reset(seed=spec.seed, options=options)
+    policy.reset(seed=spec.seed)
+    rng = np.random.default_rng(spec.seed)
+    attempt_log: list[dict[str, Any]] = []
+    termination = ""
+    objects_initial = int(info["objects_initial"])
+    while True:
+        t_prop = time.perf_counter()
+        proposals = proposer.propose(
+            obs["points"][obs["valid"] > 0],
+            segmentation=obs["segmentation"][obs["valid"] > 0] if "segmentation" in obs else None,
+            rng=rng)
+        propose_s = time.perf_counter() - t_prop
+        if len(proposals) == 0:
+            termination = "no_candidate"
+            break
+        choice = policy.act(obs, proposals, info)
+        obs, _, terminated, truncated, info = env.step(proposals.action(choice))
+        attempt_log.append({
+            "attempt": info["attempts"],
+            "num_proposals": len(proposals),
+            "chosen": int(choice),
+            "chosen_object": int(proposals.object_ids[choice]),
+            "lifted_object": info["lifted_object"],
+            "lifted_is_target": info["lifted_is_target"],
+            "failure_reason": info["failure_reason"],
+            "propose_s": round(propose_s, 4),
+            "primitive_s": round(info["attempt_time_s"], 4),
+        })
+        if terminated or truncated:
+            termination = info["termination"]
+            break
+    return {
+        "key": spec.key,
+        "task": spec.task,
+        "split": spec.split,
+        "case_id": spec.case_id,
+        "run": spec.run,
+        "seed": spec.seed,
+        "policy": policy_name,
+        "proposer": proposer_name,
+        "success": bool(info["success"]),
+        "attempts": int(info["attempts"]),
+        "grasp_successes": sum(1 for a in attempt_log if a["lifted_object"] >= 0),
+        "objects_initial": objects_initial,
+        "objects_removed": int(info["objects_removed"]),
+        "termination": termination,
+        "wall_time_s": round(time.perf_counter() - t0, 3),
+        "instruction": info["instruction"],
+        "attempt_log": attempt_log,
+    }
+
+
+# ---------------------------------------------------------------- worker-process side
+_CACHE: dict[str, Any] = {}
+
+
+def _components(cfg: dict[str, Any]):
+    """Env, proposer and policy for ``cfg``, built once per process and reused across episodes."""
+    key = repr(sorted(cfg.items()))
+    if _CACHE.get("key") != key:
+        import graspenvs  # noqa: F401  (registers the env ids)
+        from grasp_models import make_proposer
+        from policies import make_policy
+
+        if "env" in _CACHE:
+            _CACHE["env"].close()
+        env = gym.make(cfg["env_id"], **cfg["env_kwargs"])
+        _CACHE.update(key=key, env=env, proposer=make_proposer(cfg["proposer"]),
+                      policy=make_policy(cfg["policy"]))
+    return _CACHE["env"], _CACHE["proposer"], _CACHE["policy"]
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Executor entry point: ``job.payload`` = {"cfg": {...}, "spec": EpisodeSpec fields}."""
+    cfg = job.payload["cfg"]
+    env, proposer, policy = _components(cfg)
+    return run_episode(env, proposer, policy, EpisodeSpec(**job.payload["spec"]), cfg["policy"], cfg["proposer"])

@@ -1,0 +1,80 @@
+"""A rich table of a :func:`eval.metrics.summarise` result: one row per case and an ``overall`` row.
+
+The overall success rate is the A² split score (mean over cases of per-case success rates); its
+interval is the Wilson interval on pooled episodes. Plain text renders fine without a TTY (CI logs).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from rich import box
+from rich.console import Console
+from rich.table import Table
+
+__all__ = ["fmt_rate_ci", "print_results", "results_table"]
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100.0 * x:.1f}%"
+
+
+def fmt_rate_ci(rate: float | None, ci: Any) -> str:
+    """``"86.7% [62.1, 96.3]"``; ``"-"`` when the rate is undefined."""
+    if rate is None:
+        return "-"
+    lo, hi = ci
+    return f"{100.0 * rate:.1f}% [{100.0 * lo:.1f}, {100.0 * hi:.1f}]"
+
+
+def _num(x: float | None, digits: int = 2) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def _row(name: str, m: Mapping[str, Any]) -> list[str]:
+    return [
+        name,
+        str(m.get("episodes", 0)),
+        fmt_rate_ci(m.get("success_rate"), m.get("success_ci95", (0.0, 1.0))),
+        _num(m.get("planning_steps_success")),
+        _num(m.get("planning_steps_all")),
+        _pct(m.get("grasp_success_rate")),
+        _pct(m.get("declutter_rate")),
+        _num(m.get("wall_time_s"), 1),
+    ]
+
+
+def results_table(summary: Mapping[str, Any], title: str) -> Table:
+    """Build the table: per-case rows (ordered as in ``summary["cases"]``) and an ``overall`` row."""
+    table = Table(title=title, box=box.SIMPLE_HEAVY, show_footer=False)
+    table.add_column("case", no_wrap=True)
+    table.add_column("episodes", justify="right")
+    table.add_column("success [95% CI]", justify="right", no_wrap=True)
+    table.add_column("steps (successful)", justify="right")
+    table.add_column("steps (all)", justify="right")
+    table.add_column("grasp success", justify="right")
+    table.add_column("declutter", justify="right")
+    table.add_column("wall time (s)", justify="right")
+    cases = summary.get("cases", {}) or {}
+    for case_id, m in cases.items():
+        table.add_row(*_row(str(case_id), m))
+    if cases:
+        table.add_section()
+    table.add_row(*_row("overall", summary), style="bold")
+    return table
+
+
+def print_results(summary: Mapping[str, Any], title: str, console: Console | None = None) -> None:
+    """Print :func:`results_table` to ``console`` (a fresh one, wide enough for CI logs, if None)."""
+    if console is None:
+        console = Console()
+        if not console.is_terminal:  # CI log: rich would default to 80 columns and squeeze the table
+            console = Console(width=max(console.width, 140))
+    console.print(results_table(summary, title))
+    console.print(
+        "success = mean over cases of per-case success rate (A² split score); 95% CI = Wilson on pooled "
+        "episodes; steps = grasp attempts, mean over successful / all episodes.",
+        style="dim",
+        soft_wrap=True,
+    )

@@ -1,0 +1,406 @@
+"""Analytic antipodal grasp proposer for fused tabletop point clouds (no simulator needed).
+
+Pipeline (:meth:`AntipodalProposer.propose`):
+
+1. Validate, voxel-downsample (``voxel_size``), estimate k-NN PCA normals when none are given and orient
+   them up / outward (:func:`grasp_models.pointcloud.orient_normals`: groups are the segmentation ids if
+   given, else connected clusters of the object points).
+2. Points below ``table_z + min_height_above_table`` are the table: they are neither seeds, partners nor
+   collision points — the table is handled analytically as a plane (every hand box must stay at least
+   ``table_clearance`` above ``table_z``).
+3. Seeds are drawn (``rng``) from the object points. For each seed p (normal n, outward) the partner q is an
+   object point with |q − p| ≤ ``max_width − min_width_margin`` such that the line p→q lies inside the
+   friction cone (half-angle arctan(mu)) of −n_p at p and of −n_q at q. Among valid partners the nearest
+   surface along the ray is preferred (within 1 cm of the nearest, the most antipodal one is taken), so a
+   grasp closes on the first opposite surface instead of spanning several objects. With a segmentation,
+   p and q must belong to the same object.
+4. For each pair, ``num_approaches`` approach directions evenly spaced about the closing axis, starting
+   from the most top-down one; approaches with world z-component > ``max_approach_z`` are dropped. The TCP
+   is the contact midpoint shifted by each of ``depth_offsets`` along the approach.
+5. Collision: the :class:`~grasp_models.panda_hand.PandaHandModel` boxes (palm, hand base, fingers,
+   optional wrist) must contain no scene point and stay above the table; the closing region between the
+   pads must hold ≥ ``min_points_in_grasp`` object points.
+6. Score in [0, 1] = 0.35·antipodality + 0.30·verticality + 0.20·support (points between the pads)
+   + 0.15·clearance (few points within 1 cm of the hand). Greedy non-maximum suppression (no two grasps
+   within ``nms_distance`` and ``nms_angle_deg`` of each other, closing axis sign-symmetric), with a
+   per-object quota on the first pass so grasps are spread over objects.
+
+All randomness comes from ``rng`` (or ``np.random.default_rng(seed)``), so identical inputs give
+identical outputs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet, frame_from_axes
+from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel
+from grasp_models.pointcloud import (
+    cluster_points,
+    estimate_normals,
+    orient_normals,
+    validate_points,
+    voxel_downsample,
+)
+
+_W_ANTIPODAL, _W_VERTICAL, _W_SUPPORT, _W_CLEARANCE = 0.35, 0.30, 0.20, 0.15
+
+
+class AntipodalProposer:
+    """Sample antipodal contact pairs on a tabletop cloud and turn them into collision-free Panda grasps.
+
+    Args:
+        num_grasps: K, the most grasps returned.
+        num_samples: number of seed points drawn on the objects.
+        friction_coef: Coulomb friction mu; friction-cone half-angle = arctan(mu) (0.5 → 26.6°).
+        max_width: largest finger opening, metres (Panda: 0.08).
+        table_z: world height of the table top, metres.
+        min_height_above_table: points below ``table_z + this`` are table, not object.
+        voxel_size: downsampling voxel edge, metres (≤ 0 disables).
+        seed: seed of the default random generator (used when ``propose`` gets no ``rng``).
+        num_approaches: approach directions tried per contact pair (evenly spaced about the closing axis).
+        max_approach_z: largest allowed world z-component of the approach (0 = horizontal, −1 = top-down).
+        depth_offsets: TCP shifts along the approach from the contact midpoint, metres; each is tried and
+            kept only if the contacts stay on the finger pads (pads span TCP z ∈ [−0.009, 0.0095]).
+        width_margin: opening added to the contact distance (total, both sides), metres.
+        min_width_margin: the contact distance must be ≤ ``max_width − this``.
+        min_contact_distance: pairs closer than this (metres) are ignored.
+        table_clearance: every hand box must stay this far above ``table_z``.
+        min_points_in_grasp: object points required between the finger pads.
+        normal_k: neighbours for PCA normals.
+        background_ids: segmentation ids that are not graspable objects (still obstacles).
+        nms_distance, nms_angle_deg: two grasps closer than both are duplicates.
+        include_wrist: also keep the wrist (link7 hull) free of points.
+        collision_padding: metres added around every hand box for the collision test.
+    """
+
+    def __init__(
+        self,
+        num_grasps: int = 64,
+        num_samples: int = 256,
+        friction_coef: float = 0.5,
+        max_width: float = PANDA_MAX_WIDTH,
+        table_z: float = 0.0,
+        min_height_above_table: float = 0.008,
+        voxel_size: float = 0.004,
+        seed: int = 0,
+        *,
+        num_approaches: int = 12,
+        max_approach_z: float = 0.3,
+        depth_offsets: Sequence[float] = (0.0, -0.006),
+        width_margin: float = 0.01,
+        min_width_margin: float = 0.004,
+        min_contact_distance: float = 0.004,
+        table_clearance: float = 0.002,
+        min_points_in_grasp: int = 4,
+        normal_k: int = 16,
+        background_ids: Sequence[int] = (-1,),
+        nms_distance: float = 0.01,
+        nms_angle_deg: float = 20.0,
+        include_wrist: bool = True,
+        collision_padding: float = 0.0,
+    ) -> None:
+        if num_grasps < 1 or num_samples < 1 or num_approaches < 1:
+            raise ValueError("num_grasps, num_samples and num_approaches must be ≥ 1")
+        if friction_coef <= 0:
+            raise ValueError(f"friction_coef must be > 0, got {friction_coef}")
+        if not 0 < max_width:
+            raise ValueError(f"max_width must be > 0, got {max_width}")
+        self.num_grasps = int(num_grasps)
+        self.num_samples = int(num_samples)
+        self.friction_coef = float(friction_coef)
+        self.cone_half_angle = float(np.arctan(friction_coef))
+        self.max_width = float(max_width)
+        self.table_z = float(table_z)
+        self.min_height_above_table = float(min_height_above_table)
+        self.voxel_size = float(voxel_size)
+        self.seed = int(seed)
+        self.num_approaches = int(num_approaches)
+        self.max_approach_z = float(max_approach_z)
+        self.depth_offsets = tuple(float(d) for d in depth_offsets)
+        self.width_margin = float(width_margin)
+        self.min_width_margin = float(min_width_margin)
+        self.min_contact_distance = float(min_contact_distance)
+        self.table_clearance = float(table_clearance)
+        self.min_points_in_grasp = int(min_points_in_grasp)
+        self.normal_k = int(normal_k)
+        self.background_ids = tuple(int(b) for b in background_ids)
+        self.nms_distance = float(nms_distance)
+        self.nms_angle = float(np.deg2rad(nms_angle_deg))
+        self.hand = PandaHandModel(include_wrist=include_wrist, padding=collision_padding)
+        self._near_hand = PandaHandModel(include_wrist=include_wrist, padding=collision_padding + 0.01)
+
+    # ------------------------------------------------------------------ public API
+    def propose(self, points: np.ndarray, normals: np.ndarray | None = None,
+                segmentation: np.ndarray | None = None, rng: np.random.Generator | None = None) -> GraspSet:
+        """Up to ``num_grasps`` grasps for a world-frame cloud, sorted by score (descending).
+
+        Args:
+            points: (N, 3) world points, metres (table points included).
+            normals: optional (N, 3) outward normals; estimated by k-NN PCA when None.
+            segmentation: optional (N,) int object id per point (``background_ids`` = not an object).
+            rng: random generator for the seeds; default ``np.random.default_rng(self.seed)``.
+
+        Returns:
+            A :class:`GraspSet`; ``object_ids`` is the majority segmentation id of the object points between
+            the pads (−1 without a segmentation). Empty when nothing graspable is found.
+
+        Raises:
+            ValueError: wrong shapes, or NaN/inf in ``points`` / ``normals``.
+        """
+        pts = validate_points(points)
+        n_in = len(pts)
+        if normals is not None:
+            normals = validate_points(normals, "normals")
+            if len(normals) != n_in:
+                raise ValueError(f"normals has {len(normals)} rows but points has {n_in}")
+        if segmentation is not None:
+            segmentation = np.asarray(segmentation)
+            if segmentation.shape != (n_in,):
+                raise ValueError(f"segmentation must have shape ({n_in},), got {segmentation.shape}")
+            if not np.issubdtype(segmentation.dtype, np.integer):
+                raise ValueError(f"segmentation must be integer ids, got dtype {segmentation.dtype}")
+            segmentation = segmentation.astype(np.int64)
+        if n_in == 0:
+            return GraspSet.empty()
+        rng = np.random.default_rng(self.seed) if rng is None else rng
+
+        # 1. Downsample; keep only the points above the table (obstacles), and the object subset.
+        P, Nrm, L = voxel_downsample(pts, self.voxel_size, normals, segmentation)
+        above = P[:, 2] >= self.table_z + self.min_height_above_table
+        P = P[above]
+        Nrm = None if Nrm is None else Nrm[above]
+        L = None if L is None else L[above]
+        is_obj = np.ones(len(P), dtype=bool) if L is None else ~np.isin(L, self.background_ids)
+        if is_obj.sum() < max(self.min_points_in_grasp, 3):
+            return GraspSet.empty()
+
+        # 2. Normals, oriented per object (segmentation) or per connected cluster.
+        if L is not None:
+            groups = L
+        else:
+            groups = cluster_points(P, 2.5 * max(self.voxel_size, 0.002))
+        if Nrm is None:
+            Nrm = estimate_normals(P, self.normal_k, cKDTree(P))
+            Nrm = orient_normals(P, Nrm, groups)
+
+        obj_idx = np.flatnonzero(is_obj)
+        O, NO, GO = P[obj_idx], Nrm[obj_idx], groups[obj_idx]
+
+        # 3. Antipodal pairs.
+        n_seeds = min(self.num_samples, len(obj_idx))
+        seeds = rng.choice(len(obj_idx), size=n_seeds, replace=False)
+        pi, qi, cos_p, cos_q = self._find_partners(O, NO, GO if L is not None else None, seeds)
+        if len(pi) == 0:
+            return GraspSet.empty()
+
+        # 4./5. Approaches + collision check + score.
+        cand = self._evaluate(P, is_obj, O[pi], O[qi], cos_p, cos_q, GO[pi])
+        if cand is None:
+            return GraspSet.empty()
+        pos, rot, width, score, group = cand
+
+        # 6. NMS with per-object spread.
+        keep = self._nms(pos, rot, score, group)
+        pos, rot, width, score = pos[keep], rot[keep], width[keep], score[keep]
+        if L is not None:
+            obj_ids = self._majority_ids(P[is_obj], L[is_obj], pos, rot, width)
+        else:
+            obj_ids = np.full(len(keep), -1, dtype=np.int64)
+        return GraspSet.from_matrices(pos, rot, width, score, obj_ids)
+
+    # ------------------------------------------------------------------ stages
+    def _find_partners(self, O: np.ndarray, NO: np.ndarray, labels: np.ndarray | None, seeds: np.ndarray):
+        """Best antipodal partner per seed: (seed idx, partner idx, cos at p, cos at q) of the valid seeds."""
+        cos_t = np.cos(self.cone_half_angle)
+        d_max = self.max_width - self.min_width_margin
+        d_min = self.min_contact_distance
+        tree = cKDTree(O)
+        out_p, out_q, out_cp, out_cq = [], [], [], []
+        # Candidates lie in the friction cone of -n_p within d_max: inside the ball around p - n_p*d_max/2.
+        centres = O[seeds] - NO[seeds] * (0.5 * d_max)
+        lists = tree.query_ball_point(centres, 0.5 * d_max + 1e-9)
+        lens = np.fromiter((len(v) for v in lists), dtype=np.int64, count=len(lists))
+        if lens.sum() == 0:
+            return (np.zeros(0, np.int64),) * 2 + (np.zeros(0),) * 2
+        cand = np.concatenate([np.asarray(v, dtype=np.int64) for v in lists if len(v)])
+        owner = np.repeat(np.arange(len(seeds)), lens)
+        # query_ball_point's per-seed order is tree order; sort it so results never depend on it.
+        order = np.lexsort((cand, owner))
+        cand, owner = cand[order], owner[order]
+        sp = seeds[owner]
+        r = O[cand] - O[sp]
+        dist = np.linalg.norm(r, axis=1)
+        d = r / np.maximum(dist, 1e-12)[:, None]
+        cp = -np.sum(d * NO[sp], axis=1)
+        cq = np.sum(d * NO[cand], axis=1)
+        ok = (dist >= d_min) & (dist <= d_max) & (cp >= cos_t) & (cq >= cos_t)
+        if labels is not None:
+            ok &= labels[cand] == labels[sp]
+        if not ok.any():
+            return (np.zeros(0, np.int64),) * 2 + (np.zeros(0),) * 2
+        owner, cand, dist, cp, cq, sp = owner[ok], cand[ok], dist[ok], cp[ok], cq[ok], sp[ok]
+        n = len(seeds)
+        nearest = np.full(n, np.inf)
+        np.minimum.at(nearest, owner, dist)
+        near = dist <= nearest[owner] + 0.01
+        owner, cand, cp, cq, sp = owner[near], cand[near], cp[near], cq[near], sp[near]
+        quality = np.minimum(cp, cq)
+        # Best quality per owner (ties → lowest candidate index, thanks to the stable lexsort).
+        order = np.lexsort((-quality, owner))
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = owner[order][1:] != owner[order][:-1]
+        sel = order[first]
+        out_p, out_q, out_cp, out_cq = sp[sel], cand[sel], cp[sel], cq[sel]
+        # Drop mirrored duplicates (p,q) / (q,p).
+        a, b = np.minimum(out_p, out_q), np.maximum(out_p, out_q)
+        _, uniq = np.unique(a * (len(O) + 1) + b, return_index=True)
+        uniq.sort()
+        return out_p[uniq], out_q[uniq], out_cp[uniq], out_cq[uniq]
+
+    def _evaluate(self, P, is_obj, p, q, cos_p, cos_q, group):
+        """Expand pairs into approach × depth grasps, collision-check and score them."""
+        n_pairs = len(p)
+        mid = 0.5 * (p + q)
+        dist = np.linalg.norm(q - p, axis=1)
+        c = (q - p) / dist[:, None]
+        width = np.minimum(dist + self.width_margin, self.max_width)
+        # In-plane basis: u = most top-down direction ⟂ c, v = c × u.
+        down = np.array([0.0, 0.0, -1.0])
+        u = down - (c @ down)[:, None] * c
+        un = np.linalg.norm(u, axis=1)
+        vertical_c = un < 1e-3
+        alt = np.array([1.0, 0.0, 0.0])
+        u[vertical_c] = alt - (c[vertical_c] @ alt)[:, None] * c[vertical_c]
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        v = np.cross(c, u)
+
+        phis = 2.0 * np.pi * np.arange(self.num_approaches) / self.num_approaches
+        # Scene points near each pair centre, in the pair frame (y along c; u, v span the approach plane).
+        depth_max = max(abs(d) for d in self.depth_offsets)
+        r_xz = self.hand.bounding_radius_xz() + depth_max + 1e-6
+        y_max = max(self.hand.max_half_y, 0.5 * self.max_width + 0.03)
+        own_l, pt_l, ly_l, lu_l, lv_l = [], [], [], [], []
+        chunk = max(1, int(4e6 // max(len(P), 1)))
+        for s0 in range(0, n_pairs, chunk):
+            sl = slice(s0, s0 + chunk)
+            ly = c[sl] @ P.T - np.sum(mid[sl] * c[sl], axis=1)[:, None]
+            lu = u[sl] @ P.T - np.sum(mid[sl] * u[sl], axis=1)[:, None]
+            lv = v[sl] @ P.T - np.sum(mid[sl] * v[sl], axis=1)[:, None]
+            keep = (np.abs(ly) <= y_max) & (lu * lu + lv * lv <= r_xz * r_xz)
+            o, t = np.nonzero(keep)
+            own_l.append(o + s0)
+            pt_l.append(t)
+            ly_l.append(ly[o, t].astype(np.float32))
+            lu_l.append(lu[o, t].astype(np.float32))
+            lv_l.append(lv[o, t].astype(np.float32))
+        own, pt = np.concatenate(own_l), np.concatenate(pt_l)
+        ly, lu, lv = np.concatenate(ly_l), np.concatenate(lu_l), np.concatenate(lv_l)
+        obj_pt = is_obj[pt]
+        w_pt = width[own].astype(np.float32)
+
+        res_pos, res_rot, res_w, res_s, res_g = [], [], [], [], []
+        cos_t = np.cos(self.cone_half_angle)
+        antipodal = np.clip((np.minimum(cos_p, cos_q) - cos_t) / (1.0 - cos_t), 0.0, 1.0)
+        depths = [d for d in self.depth_offsets if PAD_Z_MIN <= -d <= PAD_Z_MAX]  # contacts on the pads
+        for phi in phis:
+            cphi, sphi = np.cos(phi), np.sin(phi)
+            a = cphi * u + sphi * v  # approach (TCP +z)
+            ok_dir = a[:, 2] <= self.max_approach_z
+            if not ok_dir.any():
+                continue
+            rot = frame_from_axes(a, c)  # columns [c × a, c, a]
+            vertical = np.clip(-a[:, 2], 0.0, 1.0)
+            pending = ok_dir.copy()
+            # Depth offsets in order; a later one is only tried where the earlier ones failed.
+            for depth in depths:
+                pos = mid + depth * a
+                ok = pending & (self.hand.min_world_z(pos, rot, width) >= self.table_z + self.table_clearance)
+                if not ok.any():
+                    continue
+                sel = ok[own]
+                eo, ey, ew = own[sel], ly[sel], w_pt[sel]
+                eu, ev = lu[sel], lv[sel]
+                # TCP-frame coordinates: x = cosφ·v − sinφ·u, z = cosφ·u + sinφ·v − depth.
+                ex = np.float32(cphi) * ev - np.float32(sphi) * eu
+                ez = np.float32(cphi) * eu + np.float32(sphi) * ev - np.float32(depth)
+                near = self._near_hand._mask(ex, ey, ez, ew)
+                n_near = np.bincount(eo[near], minlength=n_pairs)
+                hx, hy, hz, hw, ho = ex[near], ey[near], ez[near], ew[near], eo[near]
+                n_hit = np.bincount(ho[self.hand._mask(hx, hy, hz, hw)], minlength=n_pairs)
+                in_pad = np.abs(ex) <= PAD_HALF_X
+                rx, ry, rz, rw = ex[in_pad], ey[in_pad], ez[in_pad], ew[in_pad]
+                region = ((np.abs(ry) < 0.5 * rw) & (rz >= PAD_Z_MIN) & (rz <= PAD_Z_MAX)
+                          & obj_pt[sel][in_pad])
+                n_reg = np.bincount(eo[in_pad][region], minlength=n_pairs)
+                good = ok & (n_hit == 0) & (n_reg >= self.min_points_in_grasp)
+                if not good.any():
+                    continue
+                pending &= ~good
+                support = np.minimum(n_reg / 20.0, 1.0)
+                clearance = 1.0 / (1.0 + n_near / 10.0)
+                score = (_W_ANTIPODAL * antipodal + _W_VERTICAL * vertical + _W_SUPPORT * support
+                         + _W_CLEARANCE * clearance)
+                res_pos.append(pos[good])
+                res_rot.append(rot[good])
+                res_w.append(width[good])
+                res_s.append(score[good])
+                res_g.append(group[good])
+        if not res_pos:
+            return None
+        return (np.concatenate(res_pos), np.concatenate(res_rot), np.concatenate(res_w),
+                np.clip(np.concatenate(res_s), 0.0, 1.0), np.concatenate(res_g))
+
+    def _nms(self, pos, rot, score, group) -> np.ndarray:
+        """Greedy NMS in score order; first pass caps grasps per group so objects share the K slots."""
+        order = np.argsort(-score, kind="stable")
+        k = self.num_grasps
+        n_groups = len(np.unique(group))
+        quota = int(np.ceil(k / max(n_groups, 1)))
+        cos_ang = np.cos(self.nms_angle)
+        kept: list[int] = []
+        kept_pos = np.zeros((k, 3))
+        kept_a = np.zeros((k, 3))
+        kept_c = np.zeros((k, 3))
+        taken = np.zeros(len(order), dtype=bool)
+        for pass_quota in (quota, k):
+            counts: dict[int, int] = {}
+            for gid in group[kept]:
+                counts[int(gid)] = counts.get(int(gid), 0) + 1
+            for j, i in enumerate(order):
+                if len(kept) >= k:
+                    break
+                if taken[j]:
+                    continue
+                gid = int(group[i])
+                if counts.get(gid, 0) >= pass_quota:
+                    continue
+                m = len(kept)
+                if m:
+                    close = np.sum((kept_pos[:m] - pos[i]) ** 2, axis=1) < self.nms_distance ** 2
+                    if close.any():
+                        same = (close & (kept_a[:m] @ rot[i, :, 2] >= cos_ang)
+                                & (np.abs(kept_c[:m] @ rot[i, :, 1]) >= cos_ang))
+                        if same.any():
+                            taken[j] = True
+                            continue
+                taken[j] = True
+                kept_pos[m], kept_a[m], kept_c[m] = pos[i], rot[i, :, 2], rot[i, :, 1]
+                kept.append(int(i))
+                counts[gid] = counts.get(gid, 0) + 1
+        kept_arr = np.asarray(kept, dtype=np.int64)
+        return kept_arr[np.argsort(-score[kept_arr], kind="stable")]
+
+    @staticmethod
+    def _majority_ids(obj_pts, obj_lab, pos, rot, width) -> np.ndarray:
+        out = np.full(len(pos), -1, dtype=np.int64)
+        for i in range(len(pos)):
+            local = (obj_pts - pos[i]) @ rot[i]
+            m = PandaHandModel.closing_region_mask(local, width[i])
+            if m.any():
+                vals, cnt = np.unique(obj_lab[m], return_counts=True)
+                out[i] = int(vals[np.argmax(cnt)])
+        return out

@@ -1,0 +1,45 @@
+"""Build ManiSkill actors from catalogue entries (:class:`graspenvs.objects.ObjectSpec`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import sapien
+import trimesh
+from mani_skill.utils.structs import Actor
+
+from graspenvs.objects import ObjectSpec, mesh_paths
+
+# PhysX has no rolling friction: damping keeps low-poly round objects from rolling forever
+# (platform-notes). Linear damping stays small so falls and lifts are not visibly slowed.
+ANGULAR_DAMPING = 0.5
+LINEAR_DAMPING = 0.05
+RESTITUTION = 0.0
+
+
+def collision_volume(spec: ObjectSpec) -> float:
+    """Total volume (m³) of the object's convex collision parts."""
+    _, parts = mesh_paths(spec)
+    return float(sum(trimesh.load(p, force="mesh").volume for p in parts))
+
+
+def build_object(scene, spec: ObjectSpec, name: str, initial_pose: sapien.Pose) -> Actor:
+    """A dynamic actor with one convex collision shape per part and the coloured visual mesh.
+
+    The density is chosen so the actor's mass equals ``spec.mass`` (kg).
+    """
+    visual, parts = mesh_paths(spec)
+    volumes = [float(trimesh.load(p, force="mesh").volume) for p in parts]
+    density = spec.mass / max(sum(volumes), 1e-9)
+    material = sapien.pysapien.physx.PhysxMaterial(
+        static_friction=spec.friction, dynamic_friction=spec.friction, restitution=RESTITUTION)
+    builder = scene.create_actor_builder()
+    for p in parts:
+        builder.add_convex_collision_from_file(str(p), material=material, density=density)
+    builder.add_visual_from_file(str(visual), material=sapien.render.RenderMaterial(
+        base_color=list(np.asarray(spec.rgba, dtype=float))))
+    builder.initial_pose = initial_pose
+    actor = builder.build(name=name)
+    for body in actor._bodies:
+        body.angular_damping = ANGULAR_DAMPING
+        body.linear_damping = LINEAR_DAMPING
+    return actor

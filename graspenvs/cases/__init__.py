@@ -1,0 +1,68 @@
+"""Benchmark cases: committed settled scenes (``pick_seen.json`` ...), and the command that makes them.
+
+A case file is ``{"version": 1, "task": ..., "split": ..., "generator": {...}, "cases": [ClutterScene...]}``.
+Cases store **settled** poses, so loading one never re-drops objects (A² re-drops, which makes its
+clutter depend on the physics engine and machine speed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from graspenvs.scene import ClutterScene
+
+CASES_DIR = Path(__file__).resolve().parent
+# A² sizes: pick 10 seen / 5 unseen cases; 15 objects in seen pick scenes, 10 in unseen.
+CASE_COUNTS = {("pick", "seen"): 10, ("pick", "unseen"): 5}
+OBJECTS_PER_SCENE = {("pick", "seen"): 15, ("pick", "unseen"): 10}
+CASE_SEED_BASE = {("pick", "seen"): 100_000, ("pick", "unseen"): 200_000}
+
+
+def case_file(task: str, split: str) -> Path:
+    return CASES_DIR / f"{task}_{split}.json"
+
+
+def load_cases(task: str, split: str) -> list[ClutterScene]:
+    """The committed cases of ``task`` / ``split`` (ValueError for an unknown pair)."""
+    if (task, split) not in CASE_COUNTS:
+        raise ValueError(f"no benchmark cases for task={task!r} split={split!r}; known: {sorted(CASE_COUNTS)}")
+    path = case_file(task, split)
+    if not path.exists():
+        raise FileNotFoundError(f"{path} is missing; regenerate it with `graspenvs-eval make-cases --task {task}`")
+    data = json.loads(path.read_text())
+    return [ClutterScene.from_dict(c) for c in data["cases"]]
+
+
+def make_cases(task: str, split: str) -> list[ClutterScene]:
+    """Generate the cases by dropping fresh piles from fixed seeds (deterministic)."""
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import graspenvs  # noqa: F401
+
+    env = gym.make("graspenvs/ClutterPick-v0", split=split, num_objects=OBJECTS_PER_SCENE[(task, split)])
+    cases = []
+    for i in tqdm(range(CASE_COUNTS[(task, split)]), desc=f"cases {task}/{split}"):
+        env.reset(seed=CASE_SEED_BASE[(task, split)] + i)
+        cases.append(env.unwrapped.current_scene(case_id=f"{task}_{split}_{i:02d}"))
+    env.close()
+    return cases
+
+
+def make_cases_cli(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="graspenvs-eval make-cases", description=make_cases.__doc__)
+    ap.add_argument("--task", choices=sorted({t for t, _ in CASE_COUNTS}), default="pick")
+    ap.add_argument("--split", choices=["seen", "unseen"], nargs="*", default=["seen", "unseen"])
+    a = ap.parse_args(argv)
+    for split in a.split:
+        cases = make_cases(a.task, split)
+        doc = {"version": 1, "task": a.task, "split": split,
+               "generator": {"command": f"graspenvs-eval make-cases --task {a.task} --split {split}",
+                             "seed_base": CASE_SEED_BASE[(a.task, split)],
+                             "objects_per_scene": OBJECTS_PER_SCENE[(a.task, split)]},
+               "cases": [c.to_dict() for c in cases]}
+        case_file(a.task, split).write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"wrote {len(cases)} cases to {case_file(a.task, split)}")
+    return 0

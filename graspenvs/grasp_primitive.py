@@ -1,0 +1,168 @@
+"""The grasp primitive: one whole grasp attempt, executed in physics, judged on what the hand holds.
+
+Sequence (world frame, metres): IK for the whole path first (unreachable ⇒ a failed attempt, nothing
+moves) → joint-space move to the pre-grasp pose ``PREGRASP_OFFSET`` behind the grasp along the
+approach axis, fingers open → straight approach along +z of the TCP (approach axis) → close → straight
+vertical lift by ``LIFT_HEIGHT`` → check which object is held between both fingers. No rendering.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from graspenvs.grasp_set import PANDA_MAX_WIDTH, quat_wxyz_to_matrix
+from graspenvs.motion import gripper_action, straight_line
+
+PREGRASP_OFFSET = 0.10      # m behind the grasp pose along the approach axis
+LIFT_HEIGHT = 0.12          # m, vertical lift after closing (the protocol asks for >= 0.10)
+OPEN_MARGIN = 0.02          # m added to the proposed width when opening for the approach
+HELD_MIN_RISE = 0.06        # m an object must have risen with the hand to count as lifted
+EMPTY_FINGER_GAP = 0.003    # m: fingers closer than this after closing ⇒ nothing between them
+TRACKING_TOLERANCE = 0.015  # m: TCP this far behind its waypoint during approach ⇒ blocked (collision)
+PALM_FORCE_LIMIT = 20.0     # N on the hand body (not the fingers) during approach ⇒ collision abort
+MOVE_STEPS = 10             # control steps (20 Hz) for the joint-space move to the pre-grasp
+CLOSE_STEPS = 8             # control steps to close the gripper
+SETTLE_STEPS = 2            # extra control steps at the end of a segment
+
+# Action bounds: the reachable tabletop region in front of the Panda (base at x = -0.615).
+WORKSPACE_LOW = np.array([-0.35, -0.45, -0.005])
+WORKSPACE_HIGH = np.array([0.35, 0.45, 0.50])
+QUAT_NORM_TOLERANCE = 1e-2
+
+FAILURE_REASONS = ("unreachable", "collision", "empty", "slipped")
+
+
+@dataclass(frozen=True)
+class GraspAction:
+    """A validated grasp: TCP position (m), rotation (3×3, columns x / closing / approach), width (m)."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+    width: float
+
+
+@dataclass(frozen=True)
+class GraspOutcome:
+    """What one attempt did. ``lifted`` is the scene object index held after the lift, or -1."""
+
+    lifted: int
+    failure_reason: str  # "" when an object was lifted, else one of FAILURE_REASONS
+    wall_time_s: float
+
+
+def parse_grasp_action(action) -> GraspAction:
+    """Validate an env action ``[x, y, z, qw, qx, qy, qz(, width)]`` and return a :class:`GraspAction`.
+
+    Raises:
+        ValueError: wrong shape, NaN/inf, zero or non-unit quaternion (tolerance 1e-2), a position
+            outside the workspace box, or a width outside [0, 0.08] m. A width of 0 means "fully open".
+    """
+    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    if a.shape[0] not in (7, 8):
+        raise ValueError(f"grasp action must have 7 or 8 numbers [x,y,z,qw,qx,qy,qz(,width)], got {a.shape[0]}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"grasp action contains NaN or inf: {a.tolist()}")
+    p, q = a[:3], a[3:7]
+    n = np.linalg.norm(q)
+    if n < 1e-6:
+        raise ValueError("grasp quaternion is zero; expected a unit quaternion in wxyz order")
+    if abs(n - 1.0) > QUAT_NORM_TOLERANCE:
+        raise ValueError(f"grasp quaternion must be unit length (wxyz), got norm {n:.4f}")
+    if np.any(p < WORKSPACE_LOW) or np.any(p > WORKSPACE_HIGH):
+        raise ValueError(f"grasp position {np.round(p, 3).tolist()} m is outside the workspace box "
+                         f"{WORKSPACE_LOW.tolist()} .. {WORKSPACE_HIGH.tolist()} (world frame)")
+    width = float(a[7]) if a.shape[0] == 8 else 0.0
+    if not 0.0 <= width <= PANDA_MAX_WIDTH + 1e-6:
+        raise ValueError(f"grasp width must be in [0, {PANDA_MAX_WIDTH}] m (0 = fully open), got {width}")
+    return GraspAction(p, quat_wxyz_to_matrix(q / n), width if width > 0 else PANDA_MAX_WIDTH)
+
+
+def _flip_about_approach(R: np.ndarray) -> np.ndarray:
+    """The same parallel-jaw grasp rotated 180° about its approach axis."""
+    return R @ np.diag([-1.0, -1.0, 1.0])
+
+
+def plan_grasp(planner, grasp: GraspAction, q_ready: torch.Tensor):
+    """Joint paths (pregrasp, approach, lift) for the grasp or its 180° twin, or None if unreachable.
+
+    Of the two symmetric hand orientations, the one needing less wrist rotation is tried first.
+    """
+    candidates = [grasp.rotation, _flip_about_approach(grasp.rotation)]
+    # Prefer the orientation whose x axis points like the rest pose's (x ≈ +world x for top-down).
+    candidates.sort(key=lambda R: -R[0, 0])
+    approach = None
+    for R in candidates:
+        pre = grasp.position - PREGRASP_OFFSET * R[:, 2]
+        pre_q = planner.ik(pre, R, q_ready)
+        if pre_q is None:
+            continue
+        seed = q_ready.clone()
+        seed[0, :7] = pre_q
+        approach = planner.solve_path(straight_line(pre, grasp.position), R, seed)
+        if approach is None:
+            continue
+        seed[0, :7] = approach[-1]
+        lift = planner.solve_path(straight_line(grasp.position, grasp.position + [0, 0, LIFT_HEIGHT]), R, seed)
+        if lift is None:
+            continue
+        return pre_q, approach, lift
+    return None
+
+
+def execute_grasp(env, grasp: GraspAction) -> GraspOutcome:
+    """Run one grasp attempt in ``env`` (a :class:`graspenvs.tasks.clutter_pick.ClutterPickEnv`)."""
+    import time
+
+    t0 = time.perf_counter()
+    agent = env.agent
+    q_start = agent.robot.get_qpos().clone()
+    plan = plan_grasp(env.planner, grasp, env.ready_qpos)
+    if plan is None:
+        return GraspOutcome(-1, "unreachable", time.perf_counter() - t0)
+    pre_q, approach, lift = plan
+    open_a = gripper_action(min(PANDA_MAX_WIDTH, grasp.width + OPEN_MARGIN))
+    close_a = gripper_action(-0.02)
+
+    q0 = q_start[0, :7]
+    for s in np.linspace(0.0, 1.0, MOVE_STEPS + 1)[1:]:
+        env.control_step(q0 + (pre_q - q0) * float(s), open_a)
+    for _ in range(SETTLE_STEPS):
+        env.control_step(pre_q, open_a)
+
+    waypoints = straight_line(grasp.position - PREGRASP_OFFSET * grasp.rotation[:, 2], grasp.position)
+    for q, target in zip(approach, waypoints):
+        env.control_step(q, open_a)
+        if env.palm_contact_force() > PALM_FORCE_LIMIT:
+            return _abort(env, q, open_a, "collision", t0)
+        if np.linalg.norm(env.tcp_position() - target) > TRACKING_TOLERANCE:
+            return _abort(env, q, open_a, "collision", t0)
+    for _ in range(SETTLE_STEPS):
+        env.control_step(approach[-1], open_a)
+
+    heights_before = env.object_heights()
+    for _ in range(CLOSE_STEPS):
+        env.control_step(approach[-1], close_a)
+    empty = env.finger_gap() < EMPTY_FINGER_GAP
+    for q in lift:
+        env.control_step(q, close_a)
+    for _ in range(SETTLE_STEPS):
+        env.control_step(lift[-1], close_a)
+
+    held = env.objects_between_fingers()
+    rise = env.object_heights() - heights_before
+    lifted = [i for i in held if rise[i] >= HELD_MIN_RISE]
+    if lifted:
+        best = max(lifted, key=lambda i: rise[i])
+        return GraspOutcome(int(best), "", time.perf_counter() - t0)
+    return GraspOutcome(-1, "empty" if empty else "slipped", time.perf_counter() - t0)
+
+
+def _abort(env, q, grip, reason: str, t0: float) -> GraspOutcome:
+    """Stop where blocked; the env returns the arm to rest afterwards."""
+    import time
+
+    env.control_step(q, grip)
+    return GraspOutcome(-1, reason, time.perf_counter() - t0)

@@ -1,0 +1,118 @@
+"""The gymnasium face of the ManiSkill tasks: numpy, unbatched, fixed-shape spaces.
+
+``gym.make("graspenvs/ClutterPick-v0", **kwargs)`` builds :class:`ClutterPickEnv` with CPU defaults
+and wraps it in :class:`GraspEnvWrapper`.
+"""
+
+from __future__ import annotations
+
+import string
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from graspenvs.grasp_set import ACTION_DIM, PANDA_MAX_WIDTH
+from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
+
+INSTRUCTION_MAX_LENGTH = 200
+INSTRUCTION_CHARSET = frozenset(string.ascii_letters + string.digits + " ,.'-/&")
+# Points outside this box (world frame, m) are flagged invalid: far floor, walls, the sky.
+CLOUD_LOW = np.array([-0.45, -0.55, -0.02])
+CLOUD_HIGH = np.array([0.45, 0.55, 0.45])
+
+
+def cpu_defaults(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Fill ManiSkill backend arguments for this machine (CPU physics; CPU rendering without CUDA)."""
+    out = dict(kwargs)
+    out.setdefault("sim_backend", "cpu")
+    out.setdefault("render_backend", "gpu" if torch.cuda.is_available() else "cpu")
+    out.setdefault("obs_mode", "pointcloud")
+    if out["sim_backend"] not in ("cpu", "physx_cpu"):
+        raise ValueError("graspenvs tasks hold one scene per env and run on sim_backend='cpu'")
+    return out
+
+
+class GraspEnvWrapper(gym.Wrapper):
+    """Numpy / unbatched view of a graspenvs ManiSkill task.
+
+    Observation (``spaces.Dict``), N = cameras × width × height points, world frame, metres:
+
+    ============== ============== ============================================================
+    key            shape / dtype  meaning
+    ============== ============== ============================================================
+    points         (N, 3) f32     fused camera point cloud (xyz)
+    rgb            (N, 3) u8      colour of each point
+    valid          (N,) i8        1 where the point is a real surface inside the workspace
+    segmentation   (N,) i64       scene object index of each point, -1 for table/robot/none
+                                  (**privileged**; drop it with ``privileged=False``)
+    qpos           (9,) f32       robot joints (7 arm, 2 fingers)
+    tcp_pose       (7,) f32       TCP pose [x, y, z, qw, qx, qy, qz]
+    instruction    Text           the language instruction
+    ============== ============== ============================================================
+
+    Action: ``Box(8)`` ``[x, y, z, qw, qx, qy, qz, width]`` (see :class:`ClutterPickEnv`).
+    """
+
+    def __init__(self, env: gym.Env, privileged: bool = True):
+        super().__init__(env)
+        self.privileged = privileged
+        base = env.unwrapped
+        n = base.num_cameras * base.camera_width * base.camera_height
+        obs_spaces: dict[str, spaces.Space] = {
+            "points": spaces.Box(-np.inf, np.inf, (n, 3), np.float32),
+            "rgb": spaces.Box(0, 255, (n, 3), np.uint8),
+            "valid": spaces.MultiBinary(n),
+            "qpos": spaces.Box(-np.inf, np.inf, (9,), np.float32),
+            "tcp_pose": spaces.Box(-np.inf, np.inf, (7,), np.float32),
+            "instruction": spaces.Text(INSTRUCTION_MAX_LENGTH, min_length=0, charset=INSTRUCTION_CHARSET),
+        }
+        if privileged:
+            obs_spaces["segmentation"] = spaces.Box(-1, np.iinfo(np.int64).max, (n,), np.int64)
+        self.observation_space = spaces.Dict(obs_spaces)
+        low = np.concatenate([WORKSPACE_LOW, -np.ones(4), [0.0]]).astype(np.float32)
+        high = np.concatenate([WORKSPACE_HIGH, np.ones(4), [PANDA_MAX_WIDTH]]).astype(np.float32)
+        self.action_space = spaces.Box(low, high, (ACTION_DIM,), np.float32)
+
+    def _convert(self, obs: dict) -> dict[str, Any]:
+        base = self.env.unwrapped
+        pc = obs["pointcloud"]
+        xyzw = pc["xyzw"][0].cpu().numpy()
+        pts = xyzw[:, :3].astype(np.float32)
+        valid = (xyzw[:, 3] > 0) & np.all(pts > CLOUD_LOW, axis=1) & np.all(pts < CLOUD_HIGH, axis=1)
+        out = {
+            "points": pts,
+            "rgb": pc["rgb"][0].cpu().numpy().astype(np.uint8),
+            "valid": valid.astype(np.int8),
+            "qpos": obs["agent"]["qpos"][0].cpu().numpy().astype(np.float32),
+            "tcp_pose": obs["extra"]["tcp_pose"][0].cpu().numpy().astype(np.float32),
+            "instruction": base.instruction_text,
+        }
+        if self.privileged:
+            seg = base.segmentation_to_index(pc["segmentation"][0, :, 0].cpu().numpy())
+            seg[~valid] = -1
+            out["segmentation"] = seg
+        return out
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, _ = self.env.reset(seed=seed, options=options)
+        return self._convert(obs), self.env.unwrapped.pick_info()
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(np.asarray(action))
+        return self._convert(obs), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+
+    def render(self):
+        frame = self.env.render()
+        if isinstance(frame, torch.Tensor):
+            frame = frame.cpu().numpy()
+        return None if frame is None else np.asarray(frame)[0]
+
+
+def make_clutter_pick(privileged: bool = True, **kwargs) -> gym.Env:
+    """Entry point of ``graspenvs/ClutterPick-v0`` (keyword arguments: see :class:`ClutterPickEnv`)."""
+    from graspenvs.tasks.clutter_pick import ClutterPickEnv
+
+    return GraspEnvWrapper(ClutterPickEnv(**cpu_defaults(kwargs)), privileged=privileged)

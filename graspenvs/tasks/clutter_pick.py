@@ -1,0 +1,410 @@
+"""ClutterPick: pick the instructed object out of a settled tabletop pile, one grasp per step.
+
+**Task Description:** A Panda stands behind a table with a pile of ``num_objects`` household objects
+(default 15, as in A²) settled near the origin. An A²-style instruction ("give me the red mug",
+"get something to drink" ...) names one or several acceptable targets. Each ``step`` executes one
+whole grasp primitive (pre-grasp, straight approach, close, lift 12 cm, hold check) for the grasp
+pose given as the action. Whatever is lifted — right or wrong — is removed from the scene, as in A².
+
+**Randomizations:** which catalogue objects form the pile (sampled without replacement from the
+split), their drop poses (xy in a disc of radius ``pile_radius``, random orientation, dropped a few
+at a time from low heights and settled), the instruction template and target. All from the reset
+seed; the same seed gives the same settled poses bit for bit. A :class:`ClutterScene` passed as
+``options={"scene": ...}`` replaces the sampling (benchmark cases store settled poses).
+
+**Success Conditions:** an acceptable target is lifted ≥ ``HELD_MIN_RISE`` and held between both
+fingers after the lift. The episode terminates on success or when no acceptable target is left on
+the table; it is truncated after ``max_attempts`` (8) attempts.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.scene_builder.table import TableSceneBuilder
+from mani_skill.utils.structs import Actor
+
+from graspenvs.actors import build_object
+from graspenvs.grasp_primitive import GraspOutcome, execute_grasp, parse_grasp_action
+from graspenvs.language import make_pick_instruction
+from graspenvs.motion import ArmPlanner
+from graspenvs.objects import load_catalogue
+from graspenvs.scene import ClutterScene
+
+# Robot joint configurations (7 arm joints + 2 fingers, radians / metres).
+# READY: ManiSkill's Panda "rest" keyframe, hand above the pile pointing down; seeds the IK.
+READY_QPOS = np.array([0.0, np.pi / 8, 0.0, -5 * np.pi / 8, 0.0, 3 * np.pi / 4, np.pi / 4, 0.04, 0.04])
+# PARK: arm folded back towards its base, out of the cameras' view and of falling objects.
+PARK_QPOS = np.array([0.0, -0.9, 0.0, -2.9, 0.0, 2.0, np.pi / 4, 0.04, 0.04])
+ROBOT_BASE_POSE = sapien.Pose(p=[-0.615, 0.0, 0.0])
+# Removed objects wait here as kinematic bodies, far outside the cameras' view (metres).
+PARKING_ORIGIN = np.array([0.0, 3.0, 0.5])
+
+
+class ClutterPickEnv(BaseEnv):
+    """ManiSkill task behind ``graspenvs/ClutterPick-v0`` (use :func:`gymnasium.make`).
+
+    =================  ===========================================================================
+    Action             ``[x, y, z, qw, qx, qy, qz, width]``: TCP pose at closure, world frame,
+                       metres, quaternion **wxyz**; TCP +z is the approach axis, +y the closing
+                       axis; ``width`` (m) is the opening for the approach, 0 = fully open.
+    One step           one grasp primitive (~2.3 s of simulated time, no rendering in between).
+    Observation        fused point cloud of the cameras (``obs_mode="pointcloud"``): world-frame
+                       xyz, rgb, segmentation (scene object index, -1 = table/robot/background,
+                       privileged), robot qpos, TCP pose, the instruction text.
+    Reward             1.0 on the step that lifts an acceptable target, else 0.0.
+    Termination        success, or no acceptable target left on the table.
+    Truncation         ``max_attempts`` (8) grasp attempts used.
+    Info               see :meth:`pick_info`.
+    =================  ===========================================================================
+
+    Version history: v0 — first release.
+    """
+
+    SUPPORTED_ROBOTS = ["panda"]
+    SUPPORTED_OBS_MODES = ("pointcloud",)
+    SUPPORTED_REWARD_MODES = ("sparse", "none")
+
+    max_attempts = 8
+    pile_radius = 0.10          # m, drop disc around pile_center (reach: top-down IK fails past x≈0.19)
+    pile_center = (0.0, 0.0)
+    drop_batch = 3              # objects released together; then the pile settles
+    drop_clearance = 0.01       # m gap between an object's lowest point and the pile top at release
+    settle_lin_vel = 5e-3       # m/s: a pile is static when every object is below both limits
+    settle_ang_vel = 5e-2       # rad/s
+    settle_max_steps = 300      # physics steps (3 s at 100 Hz) before giving up on "static"
+    on_table_max_dist = 0.30    # m from the pile centre; objects that ended farther are removed
+
+    def __init__(self, *args, robot_uids: str = "panda", num_objects: int = 15, object_set: str = "procedural",
+                 split: str = "seen", camera_width: int = 128, camera_height: int = 128,
+                 num_cameras: int = 3, **kwargs):
+        if num_objects < 1:
+            raise ValueError(f"num_objects must be >= 1, got {num_objects}")
+        if num_cameras not in (2, 3):
+            raise ValueError(f"num_cameras must be 2 or 3, got {num_cameras}")
+        obs_mode = kwargs.get("obs_mode", "pointcloud")
+        if obs_mode not in self.SUPPORTED_OBS_MODES:
+            raise ValueError(f"obs_mode must be one of {self.SUPPORTED_OBS_MODES}, got {obs_mode!r}")
+        kwargs["obs_mode"] = obs_mode
+        kwargs.setdefault("reward_mode", "sparse")
+        if kwargs.get("num_envs", 1) != 1:
+            raise ValueError("ClutterPick runs one scene per env on the CPU backend; use a vector "
+                             "env of processes for parallelism (graspenvs.make_vector_env)")
+        self.catalogue = load_catalogue(object_set)
+        self.split_specs = self.catalogue.split(split)
+        if num_objects > len(self.split_specs):
+            raise ValueError(f"num_objects={num_objects} but split {split!r} of object set {object_set!r} "
+                             f"has only {len(self.split_specs)} objects")
+        self.object_set, self.split, self.num_objects = object_set, split, num_objects
+        self.camera_width, self.camera_height, self.num_cameras = camera_width, camera_height, num_cameras
+        self.objects: list[Actor] = []
+        self.specs: list = []
+        self._scene_options: ClutterScene | None = None
+        super().__init__(*args, robot_uids=robot_uids, reconfiguration_freq=1, **kwargs)
+
+    # ------------------------------------------------------------------ ManiSkill configuration
+    @property
+    def _default_sensor_configs(self):
+        eyes = [[0.45, 0.0, 0.55], [-0.05, 0.5, 0.55], [-0.05, -0.5, 0.55]][: self.num_cameras]
+        target = [self.pile_center[0], self.pile_center[1], 0.03]
+        return [CameraConfig(f"cam{i}", sapien_utils.look_at(eye, target), self.camera_width,
+                             self.camera_height, fov=0.9, near=0.05, far=1.5) for i, eye in enumerate(eyes)]
+
+    @property
+    def _default_human_render_camera_configs(self):
+        return CameraConfig("render_camera", sapien_utils.look_at([0.55, 0.55, 0.5], [0.0, 0.0, 0.05]),
+                            512, 512, fov=1.0, near=0.01, far=10)
+
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, ROBOT_BASE_POSE)
+
+    def _load_scene(self, options: dict):
+        self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=0.0)
+        self.table_scene.build()
+        scene: ClutterScene | None = options.get("scene")
+        self._rng = np.random.default_rng(int(self._episode_seed[0]))
+        if scene is not None:
+            if scene.object_set != self.object_set:
+                raise ValueError(f"scene uses object set {scene.object_set!r}, env was made with {self.object_set!r}")
+            self.specs = [self.catalogue.get(i) for i in scene.object_ids]
+        else:
+            idx = self._rng.choice(len(self.split_specs), size=self.num_objects, replace=False)
+            self.specs = [self.split_specs[i] for i in sorted(idx)]
+        self._scene_options = scene
+        self.objects = [build_object(self.scene, spec, f"obj{i}_{spec.id}", self._parking_pose(i))
+                        for i, spec in enumerate(self.specs)]
+        self._seg_to_index = {int(o._objs[0].per_scene_id): i for i, o in enumerate(self.objects)}
+
+    def _after_reconfigure(self, options):
+        super()._after_reconfigure(options)
+        self.planner = ArmPlanner.for_agent(self.agent)
+        self.ready_qpos = torch.as_tensor(READY_QPOS, dtype=torch.float32)[None]
+        agent = self.agent
+        self._finger_entities = (agent.finger1_link._objs[0].entity, agent.finger2_link._objs[0].entity)
+        hand = [link for link in agent.robot.get_links() if link.name == "panda_hand"][0]
+        self._hand_entity = hand._objs[0].entity
+        self._object_entities = {o._objs[0]: i for i, o in enumerate(self.objects)}
+
+    # ------------------------------------------------------------------ episode life cycle
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        self.table_scene.initialize(env_idx)
+        self._set_robot(PARK_QPOS)
+        for i in range(len(self.objects)):
+            self._set_kinematic(i, True)
+        self.removed: set[int] = set()
+        self.attempts = 0
+        self.lifted_history: list[int] = []
+        self.last_outcome: GraspOutcome | None = None
+        self.success = False
+        scene = self._scene_options
+        if scene is not None:
+            for i, pose in enumerate(scene.poses):
+                self._set_kinematic(i, False)
+                self.objects[i].set_pose(sapien.Pose(p=pose[:3], q=pose[3:]))
+            self.settle()
+            self.target_indices = sorted(scene.target_indices)
+            self.instruction_text = scene.instruction
+            self.instruction_meta = dict(scene.meta)
+        else:
+            self._drop_pile()
+            self._remove_fallen()
+            on_table = [i for i in range(len(self.objects)) if i not in self.removed]
+            ins = make_pick_instruction(self._rng, [self.specs[i] for i in on_table])
+            self.target_indices = sorted(on_table[j] for j in ins.target_indices)
+            self.instruction_text = ins.text
+            self.instruction_meta = {"template": ins.template, "keyword": ins.keyword}
+        self.objects_initial = len(self.objects) - len(self.removed)
+        self._set_robot(PARK_QPOS)
+
+    def _drop_pile(self) -> None:
+        """Release the objects a few at a time from just above the pile, settling after each batch."""
+        from scipy.spatial.transform import Rotation
+
+        order = self._rng.permutation(len(self.objects))
+        for start in range(0, len(order), self.drop_batch):
+            batch = order[start: start + self.drop_batch]
+            top = self._pile_top()
+            taken: list[tuple[np.ndarray, float]] = []
+            for i in batch:
+                radius = float(self.specs[i].bounding_radius)
+                xy = self._sample_xy(radius, taken)
+                taken.append((xy, radius))
+                q_xyzw = Rotation.random(random_state=self._rng).as_quat()
+                q = np.array([q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]])
+                z = top + radius + self.drop_clearance
+                self._set_kinematic(int(i), False)
+                self.objects[i].set_pose(sapien.Pose(p=[xy[0], xy[1], z], q=q))
+                self.objects[i].set_linear_velocity(torch.zeros(1, 3))
+                self.objects[i].set_angular_velocity(torch.zeros(1, 3))
+            self.settle()
+
+    def _sample_xy(self, radius: float, taken: list[tuple[np.ndarray, float]]) -> np.ndarray:
+        """A point in the drop disc, not overlapping this batch's other objects if that is possible."""
+        c = np.asarray(self.pile_center)
+        xy = c
+        for _ in range(30):
+            r = self.pile_radius * np.sqrt(self._rng.uniform())
+            a = self._rng.uniform(0, 2 * np.pi)
+            xy = c + r * np.array([np.cos(a), np.sin(a)])
+            if all(np.linalg.norm(xy - p) > radius + rp for p, rp in taken):
+                break
+        return xy
+
+    def _pile_top(self) -> float:
+        """Highest point (m) of the objects already on the table, 0 for an empty table."""
+        tops = [0.0]
+        for i, obj in enumerate(self.objects):
+            if i in self.removed or self._is_parked(i):
+                continue
+            tops.append(float(obj.pose.p[0, 2]) + float(self.specs[i].bounding_radius))
+        return max(tops)
+
+    def _remove_fallen(self) -> None:
+        c = np.asarray(self.pile_center)
+        for i, obj in enumerate(self.objects):
+            p = obj.pose.p[0].numpy()
+            if p[2] < -0.02 or np.linalg.norm(p[:2] - c) > self.on_table_max_dist:
+                self.remove_object(i)
+
+    # ------------------------------------------------------------------ physics helpers
+    def settle(self, max_steps: int | None = None) -> int:
+        """Step physics (robot holding its pose) until every object on the table is static.
+
+        Returns the number of physics steps taken.
+        """
+        max_steps = self.settle_max_steps if max_steps is None else max_steps
+        live = [o for i, o in enumerate(self.objects) if i not in self.removed and not self._is_parked(i)]
+        for step in range(1, max_steps + 1):
+            self.scene.step()
+            if step % 10 == 0 and all(
+                float(torch.linalg.norm(o.linear_velocity[0])) < self.settle_lin_vel
+                and float(torch.linalg.norm(o.angular_velocity[0])) < self.settle_ang_vel for o in live):
+                return step
+        return max_steps
+
+    def control_step(self, arm_qpos: torch.Tensor, gripper: float) -> None:
+        """One 20 Hz control step: joint targets for the 7 arm joints + a normalised gripper action."""
+        action = torch.cat([arm_qpos.reshape(-1).float(), torch.tensor([gripper], dtype=torch.float32)])
+        self._step_action(action[None])
+
+    def tcp_position(self) -> np.ndarray:
+        return self.agent.tcp.pose.p[0].numpy().astype(np.float64)
+
+    def finger_gap(self) -> float:
+        """Current finger opening (m)."""
+        return float(self.agent.robot.get_qpos()[0, 7:9].sum())
+
+    def object_heights(self) -> np.ndarray:
+        return np.array([float(o.pose.p[0, 2]) for o in self.objects])
+
+    def _contacts(self):
+        for c in self.scene.get_contacts():
+            f = sum(np.linalg.norm(pt.impulse) for pt in c.points) / self.scene.timestep
+            yield c.bodies[0].entity, c.bodies[1].entity, f
+
+    def palm_contact_force(self) -> float:
+        """Largest contact force (N) on the hand body (not the fingers) against a scene object."""
+        worst = 0.0
+        for a, b, f in self._contacts():
+            if self._hand_entity in (a, b) and (a in self._object_entities or b in self._object_entities):
+                worst = max(worst, f)
+        return worst
+
+    def objects_between_fingers(self, min_force: float = 0.5) -> list[int]:
+        """Scene object indices touched by both fingers with at least ``min_force`` N each."""
+        touched: list[dict[int, float]] = [{}, {}]
+        for a, b, f in self._contacts():
+            for k, finger in enumerate(self._finger_entities):
+                other = b if a is finger else a if b is finger else None
+                if other is not None and other in self._object_entities and f >= min_force:
+                    idx = self._object_entities[other]
+                    touched[k][idx] = touched[k].get(idx, 0.0) + f
+        return sorted(set(touched[0]) & set(touched[1]))
+
+    def _set_robot(self, qpos: np.ndarray) -> None:
+        q = torch.as_tensor(qpos, dtype=torch.float32)[None]
+        self.agent.robot.set_qpos(q)
+        self.agent.robot.set_qvel(torch.zeros_like(q))
+        self.agent.controller.reset()
+        self.agent.controller.controllers["arm"].set_drive_targets(q[:, :7])
+        self.agent.controller.controllers["gripper"].set_drive_targets(q[:, 7:9])
+
+    def _parking_pose(self, i: int) -> sapien.Pose:
+        return sapien.Pose(p=(PARKING_ORIGIN + [0.3 * i, 0.0, 0.0]).tolist())
+
+    def _set_kinematic(self, i: int, kinematic: bool) -> None:
+        for body in self.objects[i]._bodies:
+            body.kinematic = kinematic
+
+    def _is_parked(self, i: int) -> bool:
+        return bool(self.objects[i]._bodies[0].kinematic)
+
+    def remove_object(self, i: int) -> None:
+        """Take scene object ``i`` out of the scene (A² drops it outside the workspace)."""
+        self.objects[i].set_pose(self._parking_pose(i))
+        self._set_kinematic(i, True)
+        self.removed.add(i)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, action):
+        """Execute one grasp attempt; returns ManiSkill-style batched (obs, reward, terminated, truncated, info)."""
+        if self.success or self.attempts >= self.max_attempts or not self.targets_remaining():
+            raise RuntimeError("the episode is over (success, attempt budget or no target left): call reset()")
+        if isinstance(action, torch.Tensor):
+            action = action.detach().cpu().numpy()
+        grasp = parse_grasp_action(action)
+        t0 = time.perf_counter()
+        outcome = execute_grasp(self, grasp)
+        self.attempts += 1
+        if outcome.lifted >= 0:
+            self.remove_object(outcome.lifted)
+            self.lifted_history.append(outcome.lifted)
+            self.success = outcome.lifted in self.target_indices
+        self._set_robot(PARK_QPOS)
+        self.settle()
+        self._remove_fallen()
+        self.last_outcome = GraspOutcome(outcome.lifted, outcome.failure_reason, time.perf_counter() - t0)
+        obs = self.get_obs()
+        info = self.pick_info()
+        reward = torch.tensor([1.0 if self.success else 0.0])
+        terminated = torch.tensor([self.success or not self.targets_remaining()])
+        truncated = torch.tensor([bool(not terminated[0] and self.attempts >= self.max_attempts)])
+        return obs, reward, terminated, truncated, info
+
+    def targets_remaining(self) -> list[int]:
+        return [i for i in self.target_indices if i not in self.removed]
+
+    def pick_info(self) -> dict[str, Any]:
+        """Everything the metrics need, as plain Python values.
+
+        Keys: ``success`` (bool), ``attempts`` (int, grasp attempts so far = planning steps),
+        ``lifted_object`` (scene index lifted by the last attempt, -1 none), ``lifted_is_target``,
+        ``failure_reason`` ("" or one of unreachable / collision / empty / slipped),
+        ``attempt_time_s``, ``objects_initial``, ``objects_remaining``, ``objects_removed``,
+        ``target_indices`` (privileged), ``targets_remaining``, ``object_ids`` (catalogue ids),
+        ``instruction``, ``termination`` ("" while running, else success / targets_gone / max_attempts).
+        """
+        o = self.last_outcome
+        lifted = o.lifted if o is not None else -1
+        remaining = len(self.objects) - len(self.removed)
+        termination = ""
+        if self.success:
+            termination = "success"
+        elif not self.targets_remaining():
+            termination = "targets_gone"
+        elif self.attempts >= self.max_attempts:
+            termination = "max_attempts"
+        return {
+            "success": bool(self.success),
+            "attempts": int(self.attempts),
+            "lifted_object": int(lifted),
+            "lifted_is_target": bool(lifted in self.target_indices),
+            "failure_reason": o.failure_reason if o is not None else "",
+            "attempt_time_s": float(o.wall_time_s) if o is not None else 0.0,
+            "objects_initial": int(self.objects_initial),
+            "objects_remaining": int(remaining),
+            "objects_removed": int(self.objects_initial - remaining),
+            "target_indices": list(self.target_indices),
+            "targets_remaining": len(self.targets_remaining()),
+            "object_ids": [s.id for s in self.specs],
+            "instruction": self.instruction_text,
+            "termination": termination,
+        }
+
+    def evaluate(self) -> dict:
+        return {"success": torch.tensor([bool(getattr(self, "success", False))])}
+
+    def compute_sparse_reward(self, obs, action, info):
+        return info["success"].float()
+
+    def _get_obs_extra(self, info: dict):
+        return {"tcp_pose": self.agent.tcp.pose.raw_pose}
+
+    # ------------------------------------------------------------------ scene export
+    def current_scene(self, case_id: str | None = None) -> ClutterScene:
+        """The scene as it is now (objects on the table, settled poses), e.g. to save as a case."""
+        keep = [i for i in range(len(self.objects)) if i not in self.removed]
+        poses = [self.objects[i].pose.raw_pose[0].tolist() for i in keep]
+        targets = [keep.index(i) for i in self.target_indices if i in keep]
+        return ClutterScene(object_ids=[self.specs[i].id for i in keep], poses=poses,
+                            instruction=self.instruction_text, target_indices=targets,
+                            object_set=self.object_set, split=self.split,
+                            seed=int(self._episode_seed[0]), case_id=case_id, meta=dict(self.instruction_meta))
+
+    def segmentation_to_index(self, seg: np.ndarray) -> np.ndarray:
+        """Map ManiSkill per-scene segmentation ids to scene object indices (-1 elsewhere)."""
+        lut = np.full(int(max(self._seg_to_index, default=0)) + 2, -1, dtype=np.int64)
+        for sid, i in self._seg_to_index.items():
+            lut[sid] = i
+        seg = np.asarray(seg, dtype=np.int64)
+        out = np.full(seg.shape, -1, dtype=np.int64)
+        ok = (seg >= 0) & (seg < len(lut))
+        out[ok] = lut[seg[ok]]
+        return out
