@@ -13,7 +13,8 @@ Pipeline (:meth:`AntipodalProposer.propose`):
    friction cone (half-angle arctan(mu)) of −n_p at p and of −n_q at q. Among valid partners the nearest
    surface along the ray is preferred (within 1 cm of the nearest, the most antipodal one is taken), so a
    grasp closes on the first opposite surface instead of spanning several objects. With a segmentation,
-   p and q must belong to the same object.
+   p and q must belong to the same object. With estimated normals, contacts must be locally flat
+   (PCA surface variation ≤ ``max_contact_curvature``): PCA normals on edges are blends of two faces.
 4. For each pair, ``num_approaches`` approach directions evenly spaced about the closing axis, starting
    from the most top-down one; approaches with world z-component > ``max_approach_z`` are dropped. The TCP
    is the contact midpoint shifted by each of ``depth_offsets`` along the approach.
@@ -36,7 +37,6 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet, frame_from_axes
 from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel
 from grasp_models.pointcloud import (
     cluster_points,
@@ -45,6 +45,7 @@ from grasp_models.pointcloud import (
     validate_points,
     voxel_downsample,
 )
+from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet, frame_from_axes
 
 _W_ANTIPODAL, _W_VERTICAL, _W_SUPPORT, _W_CLEARANCE = 0.35, 0.30, 0.20, 0.15
 
@@ -71,10 +72,13 @@ class AntipodalProposer:
         table_clearance: every hand box must stay this far above ``table_z``.
         min_points_in_grasp: object points required between the finger pads.
         normal_k: neighbours for PCA normals.
+        max_contact_curvature: with estimated normals, contacts need PCA surface variation ≤ this
+            (rejects points on edges, where PCA normals are unreliable).
         background_ids: segmentation ids that are not graspable objects (still obstacles).
         nms_distance, nms_angle_deg: two grasps closer than both are duplicates.
         include_wrist: also keep the wrist (link7 hull) free of points.
-        collision_padding: metres added around every hand box for the collision test.
+        collision_padding: metres added around every hand box for the collision test; default (None) is
+            the voxel half-diagonal, so a grasp clear of the voxel centroids is also clear of the raw points.
     """
 
     def __init__(
@@ -97,11 +101,12 @@ class AntipodalProposer:
         table_clearance: float = 0.002,
         min_points_in_grasp: int = 4,
         normal_k: int = 16,
+        max_contact_curvature: float = 0.07,
         background_ids: Sequence[int] = (-1,),
         nms_distance: float = 0.01,
         nms_angle_deg: float = 20.0,
         include_wrist: bool = True,
-        collision_padding: float = 0.0,
+        collision_padding: float | None = None,
     ) -> None:
         if num_grasps < 1 or num_samples < 1 or num_approaches < 1:
             raise ValueError("num_grasps, num_samples and num_approaches must be ≥ 1")
@@ -127,11 +132,17 @@ class AntipodalProposer:
         self.table_clearance = float(table_clearance)
         self.min_points_in_grasp = int(min_points_in_grasp)
         self.normal_k = int(normal_k)
+        self.max_contact_curvature = float(max_contact_curvature)
         self.background_ids = tuple(int(b) for b in background_ids)
         self.nms_distance = float(nms_distance)
         self.nms_angle = float(np.deg2rad(nms_angle_deg))
-        self.hand = PandaHandModel(include_wrist=include_wrist, padding=collision_padding)
-        self._near_hand = PandaHandModel(include_wrist=include_wrist, padding=collision_padding + 0.01)
+        if collision_padding is None:
+            collision_padding = 0.5 * np.sqrt(3.0) * max(self.voxel_size, 0.0)
+        if collision_padding < 0:
+            raise ValueError(f"collision_padding must be ≥ 0, got {collision_padding}")
+        self.collision_padding = float(collision_padding)
+        self.hand = PandaHandModel(include_wrist=include_wrist, padding=self.collision_padding)
+        self._near_hand = PandaHandModel(include_wrist=include_wrist, padding=self.collision_padding + 0.01)
 
     # ------------------------------------------------------------------ public API
     def propose(self, points: np.ndarray, normals: np.ndarray | None = None,
@@ -183,11 +194,16 @@ class AntipodalProposer:
             groups = L
         else:
             groups = cluster_points(P, 2.5 * max(self.voxel_size, 0.002))
+        contact_ok = is_obj
         if Nrm is None:
-            Nrm = estimate_normals(P, self.normal_k, cKDTree(P))
+            Nrm, curv = estimate_normals(P, self.normal_k, cKDTree(P), return_curvature=True)
             Nrm = orient_normals(P, Nrm, groups)
+            # PCA normals blur across edges: such points make bogus "antipodal" corner-to-corner pairs.
+            contact_ok = is_obj & (curv <= self.max_contact_curvature)
 
-        obj_idx = np.flatnonzero(is_obj)
+        obj_idx = np.flatnonzero(contact_ok)
+        if len(obj_idx) < 2:
+            return GraspSet.empty()
         O, NO, GO = P[obj_idx], Nrm[obj_idx], groups[obj_idx]
 
         # 3. Antipodal pairs.
@@ -284,19 +300,22 @@ class AntipodalProposer:
         r_xz = self.hand.bounding_radius_xz() + depth_max + 1e-6
         y_max = max(self.hand.max_half_y, 0.5 * self.max_width + 0.03)
         own_l, pt_l, ly_l, lu_l, lv_l = [], [], [], [], []
-        chunk = max(1, int(4e6 // max(len(P), 1)))
+        P32 = P.astype(np.float32)
+        chunk = max(1, int(2e6 // max(len(P), 1)))
         for s0 in range(0, n_pairs, chunk):
             sl = slice(s0, s0 + chunk)
-            ly = c[sl] @ P.T - np.sum(mid[sl] * c[sl], axis=1)[:, None]
-            lu = u[sl] @ P.T - np.sum(mid[sl] * u[sl], axis=1)[:, None]
-            lv = v[sl] @ P.T - np.sum(mid[sl] * v[sl], axis=1)[:, None]
+            m = len(c[sl])
+            axes = np.concatenate([c[sl], u[sl], v[sl]]).astype(np.float32)  # (3m, 3)
+            offs = np.concatenate([np.sum(mid[sl] * ax[sl], axis=1) for ax in (c, u, v)]).astype(np.float32)
+            loc = axes @ P32.T - offs[:, None]  # (3m, N): rows [y | u | v]
+            ly, lu, lv = loc[:m], loc[m:2 * m], loc[2 * m:]
             keep = (np.abs(ly) <= y_max) & (lu * lu + lv * lv <= r_xz * r_xz)
             o, t = np.nonzero(keep)
             own_l.append(o + s0)
             pt_l.append(t)
-            ly_l.append(ly[o, t].astype(np.float32))
-            lu_l.append(lu[o, t].astype(np.float32))
-            lv_l.append(lv[o, t].astype(np.float32))
+            ly_l.append(ly[o, t])
+            lu_l.append(lu[o, t])
+            lv_l.append(lv[o, t])
         own, pt = np.concatenate(own_l), np.concatenate(pt_l)
         ly, lu, lv = np.concatenate(ly_l), np.concatenate(lu_l), np.concatenate(lv_l)
         obj_pt = is_obj[pt]
@@ -332,7 +351,7 @@ class AntipodalProposer:
                 hx, hy, hz, hw, ho = ex[near], ey[near], ez[near], ew[near], eo[near]
                 n_hit = np.bincount(ho[self.hand._mask(hx, hy, hz, hw)], minlength=n_pairs)
                 in_pad = np.abs(ex) <= PAD_HALF_X
-                rx, ry, rz, rw = ex[in_pad], ey[in_pad], ez[in_pad], ew[in_pad]
+                ry, rz, rw = ey[in_pad], ez[in_pad], ew[in_pad]
                 region = ((np.abs(ry) < 0.5 * rw) & (rz >= PAD_Z_MIN) & (rz <= PAD_Z_MAX)
                           & obj_pt[sel][in_pad])
                 n_reg = np.bincount(eo[in_pad][region], minlength=n_pairs)

@@ -78,18 +78,21 @@ class PandaHandModel:
 
     Args:
         include_wrist: also treat the link7 hull behind the hand as an obstacle-free requirement.
-        padding: metres added on every side of every box (a safety margin for noisy clouds).
+        padding: metres added on every side of every box (a safety margin for noisy clouds), except the
+            fingers' inner faces: the grasped object's own surface lies just inside the closing region
+            and must not count as a collision (the opening margin of the grasp is its clearance).
     """
 
     def __init__(self, include_wrist: bool = True, padding: float = 0.0) -> None:
         p = float(padding)
         boxes = [
-            HandBox("palm", PALM_HALF_X + p, -HAND_HALF_Y - p, HAND_HALF_Y + p, HAND_Z_SPLIT, HAND_Z_MAX + p),
+            HandBox("palm", PALM_HALF_X + p, -HAND_HALF_Y - p, HAND_HALF_Y + p, HAND_Z_SPLIT - p,
+                    HAND_Z_MAX + p),
             HandBox("hand_base", BASE_HALF_X + p, -HAND_HALF_Y - p, HAND_HALF_Y + p, HAND_Z_MIN - p,
-                    HAND_Z_SPLIT),
-            HandBox("finger_pad", PAD_HALF_X + p, PAD_Y_IN - p, PAD_Y_OUT + p, PAD_Z_MIN - p, PAD_Z_MAX + p,
+                    HAND_Z_SPLIT + p),
+            HandBox("finger_pad", PAD_HALF_X + p, PAD_Y_IN, PAD_Y_OUT + p, PAD_Z_MIN - p, PAD_Z_MAX + p,
                     finger=True),
-            HandBox("finger_body", FINGER_BODY_HALF_X + p, FINGER_BODY_Y_IN - p, FINGER_BODY_Y_OUT + p,
+            HandBox("finger_body", FINGER_BODY_HALF_X + p, FINGER_BODY_Y_IN, FINGER_BODY_Y_OUT + p,
                     FINGER_BODY_Z_MIN - p, FINGER_BODY_Z_MAX + p, finger=True),
         ]
         if include_wrist:

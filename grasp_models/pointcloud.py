@@ -24,9 +24,8 @@ def voxel_downsample(points: np.ndarray, voxel_size: float, normals: np.ndarray 
                      ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """One point per occupied voxel: the voxel centroid.
 
-    Normals (if given) are averaged per voxel and re-normalised (falling back to the voxel's first
-    point's normal when they cancel); labels take the voxel's first point's label (first in input order),
-    so the result is deterministic. ``voxel_size <= 0`` returns the inputs unchanged.
+    Normals and labels (if given) are those of the voxel's first point (first in input order), so the
+    result is deterministic and normals are never blended across an edge. ``voxel_size <= 0`` returns the inputs unchanged.
     """
     pts = np.asarray(points, dtype=np.float64)
     if voxel_size <= 0 or len(pts) == 0:
@@ -42,32 +41,34 @@ def voxel_downsample(points: np.ndarray, voxel_size: float, normals: np.ndarray 
     out /= counts[:, None]
     out_n = None
     if normals is not None:
-        nrm = np.asarray(normals, dtype=np.float64)
-        s = np.stack([np.bincount(inv, weights=nrm[:, i], minlength=n_vox) for i in range(3)], axis=1)
-        norm = np.linalg.norm(s, axis=1)
-        fallback = norm < 1e-6
-        s[fallback] = nrm[first[fallback]]
-        norm[fallback] = np.linalg.norm(s[fallback], axis=1)
-        out_n = s / np.maximum(norm, 1e-12)[:, None]
+        # The first point's normal, not the voxel mean: means blur normals across edges.
+        nrm = np.asarray(normals, dtype=np.float64)[first]
+        out_n = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
     out_l = None if labels is None else np.asarray(labels)[first]
     return out, out_n, out_l
 
 
-def estimate_normals(points: np.ndarray, k: int = 16, tree: cKDTree | None = None) -> np.ndarray:
-    """Unoriented unit normals (N, 3) by PCA over the k nearest neighbours (smallest-eigenvalue vector)."""
+def estimate_normals(points: np.ndarray, k: int = 16, tree: cKDTree | None = None,
+                     return_curvature: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Unoriented unit normals (N, 3) by PCA over the k nearest neighbours (smallest-eigenvalue vector).
+
+    With ``return_curvature`` also returns the surface variation λ0 / (λ0 + λ1 + λ2) ∈ [0, 1/3] per point
+    (≈ 0.01–0.03 on flat faces with ~1 mm noise, ≥ 0.1 on sharp edges).
+    """
     pts = np.asarray(points, dtype=np.float64)
     n = len(pts)
-    if n == 0:
-        return np.zeros((0, 3))
     if n < 3:
-        return np.tile([0.0, 0.0, 1.0], (n, 1))
+        nrm = np.tile([0.0, 0.0, 1.0], (n, 1))
+        return (nrm, np.zeros(n)) if return_curvature else nrm
     k = int(min(max(k, 3), n))
     tree = cKDTree(pts) if tree is None else tree
     _, idx = tree.query(pts, k=k)
     nb = pts[idx]  # (N, k, 3)
     nb = nb - nb.mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", nb, nb)
-    _, vecs = np.linalg.eigh(cov)
+    vals, vecs = np.linalg.eigh(cov)
+    if return_curvature:
+        return vecs[:, :, 0], np.clip(vals[:, 0], 0.0, None) / np.maximum(vals.sum(axis=1), 1e-18)
     return vecs[:, :, 0]
 
 

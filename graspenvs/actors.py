@@ -11,7 +11,7 @@ from graspenvs.objects import ObjectSpec, mesh_paths
 
 # PhysX has no rolling friction: damping keeps low-poly round objects from rolling forever
 # (platform-notes). Linear damping stays small so falls and lifts are not visibly slowed.
-ANGULAR_DAMPING = 0.5
+ANGULAR_DAMPING = 1.0
 LINEAR_DAMPING = 0.05
 RESTITUTION = 0.0
 

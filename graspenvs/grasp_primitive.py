@@ -21,11 +21,13 @@ LIFT_HEIGHT = 0.12          # m, vertical lift after closing (the protocol asks 
 OPEN_MARGIN = 0.02          # m added to the proposed width when opening for the approach
 HELD_MIN_RISE = 0.06        # m an object must have risen with the hand to count as lifted
 EMPTY_FINGER_GAP = 0.003    # m: fingers closer than this after closing ⇒ nothing between them
-TRACKING_TOLERANCE = 0.015  # m: TCP this far behind its waypoint during approach ⇒ blocked (collision)
+TRACKING_TOLERANCE = 0.01   # m: TCP still this far from the grasp pose after the approach ⇒ blocked
+CONVERGED = 0.004           # m: TCP error at which a segment counts as reached
 PALM_FORCE_LIMIT = 20.0     # N on the hand body (not the fingers) during approach ⇒ collision abort
 MOVE_STEPS = 10             # control steps (20 Hz) for the joint-space move to the pre-grasp
 CLOSE_STEPS = 8             # control steps to close the gripper
-SETTLE_STEPS = 2            # extra control steps at the end of a segment
+SETTLE_STEPS = 2            # extra control steps at the end of the lift
+MAX_CONVERGE_STEPS = 10     # control steps allowed for the PD arm to catch up at a segment's end
 
 # Action bounds: the reachable tabletop region in front of the Panda (base at x = -0.615).
 WORKSPACE_LOW = np.array([-0.35, -0.45, -0.005])
@@ -129,18 +131,15 @@ def execute_grasp(env, grasp: GraspAction) -> GraspOutcome:
     q0 = q_start[0, :7]
     for s in np.linspace(0.0, 1.0, MOVE_STEPS + 1)[1:]:
         env.control_step(q0 + (pre_q - q0) * float(s), open_a)
-    for _ in range(SETTLE_STEPS):
-        env.control_step(pre_q, open_a)
+    pre = grasp.position - PREGRASP_OFFSET * grasp.rotation[:, 2]
+    _converge(env, pre_q, open_a, pre)
 
-    waypoints = straight_line(grasp.position - PREGRASP_OFFSET * grasp.rotation[:, 2], grasp.position)
-    for q, target in zip(approach, waypoints):
+    for q in approach:
         env.control_step(q, open_a)
         if env.palm_contact_force() > PALM_FORCE_LIMIT:
             return _abort(env, q, open_a, "collision", t0)
-        if np.linalg.norm(env.tcp_position() - target) > TRACKING_TOLERANCE:
-            return _abort(env, q, open_a, "collision", t0)
-    for _ in range(SETTLE_STEPS):
-        env.control_step(approach[-1], open_a)
+    if _converge(env, approach[-1], open_a, grasp.position) > TRACKING_TOLERANCE:
+        return _abort(env, approach[-1], open_a, "collision", t0)
 
     heights_before = env.object_heights()
     for _ in range(CLOSE_STEPS):
@@ -158,6 +157,17 @@ def execute_grasp(env, grasp: GraspAction) -> GraspOutcome:
         best = max(lifted, key=lambda i: rise[i])
         return GraspOutcome(int(best), "", time.perf_counter() - t0)
     return GraspOutcome(-1, "empty" if empty else "slipped", time.perf_counter() - t0)
+
+
+def _converge(env, q, grip: float, target: np.ndarray) -> float:
+    """Hold joint target ``q`` until the TCP is within CONVERGED of ``target``; returns the final error (m)."""
+    err = float(np.linalg.norm(env.tcp_position() - target))
+    for _ in range(MAX_CONVERGE_STEPS):
+        if err < CONVERGED:
+            break
+        env.control_step(q, grip)
+        err = float(np.linalg.norm(env.tcp_position() - target))
+    return err
 
 
 def _abort(env, q, grip, reason: str, t0: float) -> GraspOutcome:

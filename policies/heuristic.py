@@ -9,6 +9,48 @@ import numpy as np
 from graspenvs.grasp_set import GraspSet
 
 
+class FailedGraspMemory:
+    """Remembers grasps that failed in this episode, so a deterministic policy does not retry them.
+
+    A failed attempt usually leaves the scene unchanged; a proposer then offers the same grasp again,
+    and a policy without memory would spend the whole attempt budget on it. Proposals within
+    ``radius`` metres and ``angle`` radians of a failed grasp are avoided while others remain.
+    """
+
+    def __init__(self, radius: float = 0.01, angle: float = np.deg2rad(20)):
+        self.radius, self.angle = radius, angle
+        self.failed: list[tuple[np.ndarray, np.ndarray]] = []
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        self.failed.clear()
+        self._last = None
+
+    def update(self, info: dict[str, Any]) -> None:
+        """Call at the start of ``act``: files the previous choice as failed if nothing was lifted."""
+        if self._last is not None and info.get("attempts", 0) > 0 and info.get("lifted_object", -1) < 0:
+            self.failed.append(self._last)
+
+    def allowed(self, proposals: GraspSet) -> np.ndarray:
+        ok = np.ones(len(proposals), dtype=bool)
+        if not self.failed or len(proposals) == 0:
+            return ok
+        R = proposals.rotations
+        for p, Rf in self.failed:
+            near = np.linalg.norm(proposals.positions - p, axis=1) < self.radius
+            cos = (np.einsum("kij,ij->k", R, Rf) - 1.0) / 2.0
+            similar = np.arccos(np.clip(cos, -1.0, 1.0)) < self.angle
+            # A parallel-jaw grasp turned 180° about its approach axis is the same grasp.
+            cos_flip = (np.einsum("kij,ij->k", R, Rf @ np.diag([-1.0, -1.0, 1.0])) - 1.0) / 2.0
+            similar |= np.arccos(np.clip(cos_flip, -1.0, 1.0)) < self.angle
+            ok &= ~(near & similar)
+        return ok if ok.any() else np.ones(len(proposals), dtype=bool)
+
+    def chose(self, proposals: GraspSet, i: int) -> int:
+        self._last = (proposals.positions[i].copy(), proposals.rotations[i].copy())
+        return i
+
+
 class RandomPolicy:
     """Uniform over the proposals (seeded)."""
 
@@ -27,16 +69,21 @@ class RandomPolicy:
 
 
 class TopScorePolicy:
-    """The proposal with the highest proposer score (first on ties)."""
+    """The proposal with the highest proposer score (first on ties), skipping grasps that already failed."""
 
     name = "top_score"
     privileged = False
 
+    def __init__(self) -> None:
+        self.memory = FailedGraspMemory()
+
     def reset(self, seed: int | None = None) -> None:
-        pass
+        self.memory.reset()
 
     def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
-        return int(np.argmax(proposals.scores))
+        self.memory.update(info)
+        scores = np.where(self.memory.allowed(proposals), proposals.scores, -np.inf)
+        return self.memory.chose(proposals, int(np.argmax(scores)))
 
 
 class OraclePolicy:
@@ -44,22 +91,26 @@ class OraclePolicy:
 
     A proposal's object is the one it was made for (``proposals.object_ids``, which proposers fill
     from the segmentation). If no proposal lies on a target, falls back to the best-scored proposal
-    (a wrong object lifted is removed, which may uncover a target) — as an A² oracle would.
+    (a wrong object lifted is removed, which may uncover a target). Grasps that already failed in
+    this episode are skipped while other proposals remain (:class:`FailedGraspMemory`).
     """
 
     name = "oracle"
     privileged = True
 
+    def __init__(self) -> None:
+        self.memory = FailedGraspMemory()
+
     def reset(self, seed: int | None = None) -> None:
-        pass
+        self.memory.reset()
 
     def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
+        self.memory.update(info)
+        allowed = self.memory.allowed(proposals)
         targets = np.asarray(info["target_indices"], dtype=np.int64)
-        on_target = np.isin(proposals.object_ids, targets)
-        scores = np.where(on_target, proposals.scores, -np.inf)
-        if not np.any(on_target):
-            scores = proposals.scores
-        return int(np.argmax(scores))
+        on_target = np.isin(proposals.object_ids, targets) & allowed
+        scores = np.where(on_target if on_target.any() else allowed, proposals.scores, -np.inf)
+        return self.memory.chose(proposals, int(np.argmax(scores)))
 
 
 POLICIES = {"random": RandomPolicy, "top_score": TopScorePolicy, "oracle": OraclePolicy}

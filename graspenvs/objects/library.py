@@ -269,8 +269,8 @@ def _atomic_write(path: Path, text: str) -> None:
         raise
 
 
-def _obj_text(mesh, name: str) -> str:
-    body = mesh.export(file_type="obj", include_normals=False, include_texture=False)
+def _obj_text(mesh, name: str, normals: bool = False) -> str:
+    body = mesh.export(file_type="obj", include_normals=normals, include_texture=False)
     return f"o {name}\n" + "\n".join(line for line in body.splitlines() if not line.startswith(("#", "o ")))\
         + "\n"
 
@@ -325,7 +325,11 @@ def mesh_paths(spec: ObjectSpec, version: str | None = None) -> tuple[Path, list
 
 
 def _visual_text(meshes: Sequence[Any]) -> str:
-    return _obj_text(shapes.merged_mesh(meshes), "visual")
+    # unmerged vertices + per-vertex normals = flat shading (faceted parts render as they collide)
+    visual = shapes.merged_mesh(meshes).copy()
+    visual.unmerge_vertices()
+    _ = visual.vertex_normals
+    return _obj_text(visual, "visual", normals=True)
 
 
 _VERSION: list[str] = []
@@ -368,7 +372,7 @@ def catalogue_table(catalogue: Catalogue | Iterable[ObjectSpec], split: str | No
     rows = [_COLUMNS] + [_row(o) for o in objs]
     widths = [max(len(r[i]) for r in rows) for i in range(len(_COLUMNS))]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    lines = [fmt.format(*rows[0]), "  ".join("-" * w for w in widths)]
-    lines += [fmt.format(*r) for r in rows[1:]]
+    lines = [fmt.format(*rows[0]).rstrip(), "  ".join("-" * w for w in widths)]
+    lines += [fmt.format(*r).rstrip() for r in rows[1:]]
     lines.append(f"{len(objs)} objects")
     return "\n".join(lines)

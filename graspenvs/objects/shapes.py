@@ -41,6 +41,7 @@ cyclic permutation of coordinates, applied before the translation):
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -156,8 +157,8 @@ def _vessel(g: Geometry) -> list[np.ndarray]:
     z_base = prof[0][1]
     out = [_frustum_points(prof[0][0], _radius_at(prof, z_base + bottom), z_base, z_base + bottom, sides)]
     angles = 2.0 * np.pi * np.arange(sides + 1) / sides
-    for (r0, z0), (r1, z1) in zip(prof[:-1], prof[1:]):
-        for a0, a1 in zip(angles[:-1], angles[1:]):
+    for (r0, z0), (r1, z1) in itertools.pairwise(prof):
+        for a0, a1 in itertools.pairwise(angles):
             out.append(_ring_wedge(r0 - wall, r0, z0, r1 - wall, r1, z1, a0, a1))
     handle = g.get("handle")
     if handle:
@@ -179,7 +180,7 @@ def _handle(h: Geometry, prof: list[tuple[float, float]]) -> list[np.ndarray]:
     xc = _radius_at(prof, zc) - float(h.get("inset", 0.0))
     out = []
     angles = np.linspace(-np.pi / 2, np.pi / 2, n + 1)
-    for a0, a1 in zip(angles[:-1], angles[1:]):
+    for a0, a1 in itertools.pairwise(angles):
         pts = []
         for a in (a0, a1):
             c, s = np.cos(a), np.sin(a)
@@ -197,7 +198,7 @@ def _annulus(g: Geometry) -> list[np.ndarray]:
     sides = int(g.get("sides", 16))
     ri, ro, h = float(g["radius_inner"]), float(g["radius_outer"]), float(g["height"])
     angles = 2.0 * np.pi * np.arange(sides + 1) / sides
-    return [_ring_wedge(ri, ro, -h / 2, ri, ro, h / 2, a0, a1) for a0, a1 in zip(angles[:-1], angles[1:])]
+    return [_ring_wedge(ri, ro, -h / 2, ri, ro, h / 2, a0, a1) for a0, a1 in itertools.pairwise(angles)]
 
 
 @_builder("torus")
@@ -207,7 +208,7 @@ def _torus(g: Geometry) -> list[np.ndarray]:
     tube = 2.0 * np.pi * np.arange(m) / m
     out = []
     angles = 2.0 * np.pi * np.arange(n + 1) / n
-    for a0, a1 in zip(angles[:-1], angles[1:]):
+    for a0, a1 in itertools.pairwise(angles):
         pts = []
         for a in (a0, a1):
             rr = R + r * np.cos(tube)
@@ -233,7 +234,7 @@ def _chain(g: Geometry) -> list[np.ndarray]:
     nodes = [_ellipsoid_points(c, r, sub) for c, r in _nodes(g)]
     if len(nodes) < 2:
         raise ValueError("chain needs at least 2 nodes")
-    return [np.concatenate([a, b]) for a, b in zip(nodes[:-1], nodes[1:])]
+    return [np.concatenate([a, b]) for a, b in itertools.pairwise(nodes)]
 
 
 @_builder("star")

@@ -48,6 +48,11 @@ ROBOT_BASE_POSE = sapien.Pose(p=[-0.615, 0.0, 0.0])
 PARKING_ORIGIN = np.array([0.0, 3.0, 0.5])
 
 
+def bounding_radius(spec) -> float:
+    """Radius (m) of the sphere around the object's bounding box (mesh origin = box centre)."""
+    return 0.5 * float(np.linalg.norm(spec.size))
+
+
 class ClutterPickEnv(BaseEnv):
     """ManiSkill task behind ``graspenvs/ClutterPick-v0`` (use :func:`gymnasium.make`).
 
@@ -80,7 +85,8 @@ class ClutterPickEnv(BaseEnv):
     settle_lin_vel = 5e-3       # m/s: a pile is static when every object is below both limits
     settle_ang_vel = 5e-2       # rad/s
     settle_max_steps = 300      # physics steps (3 s at 100 Hz) before giving up on "static"
-    on_table_max_dist = 0.30    # m from the pile centre; objects that ended farther are removed
+    on_table_max_dist = 0.25    # m from the pile centre; objects that ended farther are re-dropped
+    redrop_rounds = 2           # re-drops of objects that rolled away, before they are removed
 
     def __init__(self, *args, robot_uids: str = "panda", num_objects: int = 15, object_set: str = "procedural",
                  split: str = "seen", camera_width: int = 128, camera_height: int = 128,
@@ -93,6 +99,9 @@ class ClutterPickEnv(BaseEnv):
         if obs_mode not in self.SUPPORTED_OBS_MODES:
             raise ValueError(f"obs_mode must be one of {self.SUPPORTED_OBS_MODES}, got {obs_mode!r}")
         kwargs["obs_mode"] = obs_mode
+        # The primitives stream IK joint targets; the agent never sees controller ticks.
+        if kwargs.setdefault("control_mode", "pd_joint_pos") != "pd_joint_pos":
+            raise ValueError("ClutterPick executes grasp primitives with control_mode='pd_joint_pos'")
         kwargs.setdefault("reward_mode", "sparse")
         if kwargs.get("num_envs", 1) != 1:
             raise ValueError("ClutterPick runs one scene per env on the CPU backend; use a vector "
@@ -184,38 +193,56 @@ class ClutterPickEnv(BaseEnv):
         self._set_robot(PARK_QPOS)
 
     def _drop_pile(self) -> None:
-        """Release the objects a few at a time from just above the pile, settling after each batch."""
+        """Release the objects a few at a time from just above the pile, settling after each batch.
+
+        Objects that rolled out of the pile region are dropped again (up to ``redrop_rounds`` times);
+        any still outside afterwards are removed, so ``objects_initial`` may be below ``num_objects``.
+        """
+        order = [int(i) for i in self._rng.permutation(len(self.objects))]
+        for _ in range(1 + self.redrop_rounds):
+            for start in range(0, len(order), self.drop_batch):
+                self._drop_batch(order[start: start + self.drop_batch])
+            order = self._outside_pile()
+            if not order:
+                return
+
+    def _drop_batch(self, batch: list[int]) -> None:
         from scipy.spatial.transform import Rotation
 
-        order = self._rng.permutation(len(self.objects))
-        for start in range(0, len(order), self.drop_batch):
-            batch = order[start: start + self.drop_batch]
-            top = self._pile_top()
-            taken: list[tuple[np.ndarray, float]] = []
-            for i in batch:
-                radius = float(self.specs[i].bounding_radius)
-                xy = self._sample_xy(radius, taken)
-                taken.append((xy, radius))
-                q_xyzw = Rotation.random(random_state=self._rng).as_quat()
-                q = np.array([q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]])
-                z = top + radius + self.drop_clearance
-                self._set_kinematic(int(i), False)
-                self.objects[i].set_pose(sapien.Pose(p=[xy[0], xy[1], z], q=q))
-                self.objects[i].set_linear_velocity(torch.zeros(1, 3))
-                self.objects[i].set_angular_velocity(torch.zeros(1, 3))
-            self.settle()
+        top = self._pile_top()
+        placed: list[tuple[np.ndarray, float, float]] = []  # (xy, radius, z) of this batch
+        for i in batch:
+            radius = bounding_radius(self.specs[i])
+            xy = self._sample_xy()
+            z = top + radius + self.drop_clearance
+            for xy_o, r_o, z_o in placed:  # stack above batch-mates it would overlap
+                if np.linalg.norm(xy - xy_o) < radius + r_o:
+                    z = max(z, z_o + r_o + radius + self.drop_clearance)
+            placed.append((xy, radius, z))
+            q_xyzw = Rotation.random(random_state=self._rng).as_quat()
+            self._set_kinematic(i, False)
+            self.objects[i].set_pose(sapien.Pose(p=[xy[0], xy[1], z], q=[q_xyzw[3], *q_xyzw[:3]]))
+            self.objects[i].set_linear_velocity(torch.zeros(1, 3))
+            self.objects[i].set_angular_velocity(torch.zeros(1, 3))
+        self.settle()
 
-    def _sample_xy(self, radius: float, taken: list[tuple[np.ndarray, float]]) -> np.ndarray:
-        """A point in the drop disc, not overlapping this batch's other objects if that is possible."""
+    def _sample_xy(self) -> np.ndarray:
+        """A uniform point in the drop disc (radius ``pile_radius`` around ``pile_center``)."""
+        r = self.pile_radius * np.sqrt(self._rng.uniform())
+        a = self._rng.uniform(0, 2 * np.pi)
+        return np.asarray(self.pile_center) + r * np.array([np.cos(a), np.sin(a)])
+
+    def _outside_pile(self) -> list[int]:
+        """Objects on the table (not removed) that ended off the table or outside the pile region."""
         c = np.asarray(self.pile_center)
-        xy = c
-        for _ in range(30):
-            r = self.pile_radius * np.sqrt(self._rng.uniform())
-            a = self._rng.uniform(0, 2 * np.pi)
-            xy = c + r * np.array([np.cos(a), np.sin(a)])
-            if all(np.linalg.norm(xy - p) > radius + rp for p, rp in taken):
-                break
-        return xy
+        out = []
+        for i, obj in enumerate(self.objects):
+            if i in self.removed:
+                continue
+            p = obj.pose.p[0].numpy()
+            if p[2] < -0.02 or np.linalg.norm(p[:2] - c) > self.on_table_max_dist:
+                out.append(i)
+        return out
 
     def _pile_top(self) -> float:
         """Highest point (m) of the objects already on the table, 0 for an empty table."""
@@ -223,15 +250,12 @@ class ClutterPickEnv(BaseEnv):
         for i, obj in enumerate(self.objects):
             if i in self.removed or self._is_parked(i):
                 continue
-            tops.append(float(obj.pose.p[0, 2]) + float(self.specs[i].bounding_radius))
+            tops.append(float(obj.pose.p[0, 2]) + bounding_radius(self.specs[i]))
         return max(tops)
 
     def _remove_fallen(self) -> None:
-        c = np.asarray(self.pile_center)
-        for i, obj in enumerate(self.objects):
-            p = obj.pose.p[0].numpy()
-            if p[2] < -0.02 or np.linalg.norm(p[:2] - c) > self.on_table_max_dist:
-                self.remove_object(i)
+        for i in self._outside_pile():
+            self.remove_object(i)
 
     # ------------------------------------------------------------------ physics helpers
     def settle(self, max_steps: int | None = None) -> int:

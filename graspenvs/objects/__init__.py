@@ -1,0 +1,42 @@
+"""The offline object library (procedural convex-part meshes, optional local YCB).
+
+Lengths in metres, masses in kg. See :mod:`graspenvs.objects.library` and
+:mod:`graspenvs.objects.shapes`.
+"""
+
+from graspenvs.objects.library import (
+    OBJECT_SETS,
+    SPLITS,
+    YCB_DOWNLOAD_HINT,
+    Catalogue,
+    ObjectSpec,
+    cache_dir,
+    catalogue_table,
+    geometry_hash,
+    load_catalogue,
+    load_catalogue_file,
+    mesh_folder,
+    mesh_paths,
+    ycb_asset_dir,
+)
+from graspenvs.objects.shapes import build_parts, extents, geometry_kinds, merged_mesh
+
+__all__ = [
+    "OBJECT_SETS",
+    "SPLITS",
+    "YCB_DOWNLOAD_HINT",
+    "Catalogue",
+    "ObjectSpec",
+    "build_parts",
+    "cache_dir",
+    "catalogue_table",
+    "extents",
+    "geometry_hash",
+    "geometry_kinds",
+    "load_catalogue",
+    "load_catalogue_file",
+    "merged_mesh",
+    "mesh_folder",
+    "mesh_paths",
+    "ycb_asset_dir",
+]
