@@ -96,7 +96,7 @@ def _components(cfg: dict[str, Any]):
     key = repr(sorted(cfg.items()))
     if _CACHE.get("key") != key:
         import graspenvs  # noqa: F401  (registers the env ids)
-        from grasp_models import make_proposer
+        from grasp_models.registry import make_proposer
         from policies import make_policy
 
         if "env" in _CACHE:
