@@ -77,6 +77,9 @@ class AntipodalProposer:
         background_ids: segmentation ids that are not graspable objects (still obstacles).
         nms_distance, nms_angle_deg: two grasps closer than both are duplicates.
         include_wrist: also keep the wrist (link7 hull) free of points.
+        footprint_grasps: also propose top-down grasps across each object's xy footprint (see
+            :meth:`_footprint_pairs`); they need only the top view of an object.
+        footprint_depth: metres below an object's top at which footprint grasps close.
         collision_padding: metres added around every hand box for the collision test; default (None) is
             the voxel half-diagonal, so a grasp clear of the voxel centroids is also clear of the raw points.
     """
@@ -107,6 +110,8 @@ class AntipodalProposer:
         nms_angle_deg: float = 20.0,
         include_wrist: bool = True,
         collision_padding: float | None = None,
+        footprint_grasps: bool = True,
+        footprint_depth: float = 0.015,
     ) -> None:
         if num_grasps < 1 or num_samples < 1 or num_approaches < 1:
             raise ValueError("num_grasps, num_samples and num_approaches must be ≥ 1")
@@ -136,6 +141,8 @@ class AntipodalProposer:
         self.background_ids = tuple(int(b) for b in background_ids)
         self.nms_distance = float(nms_distance)
         self.nms_angle = float(np.deg2rad(nms_angle_deg))
+        self.footprint_grasps = bool(footprint_grasps)
+        self.footprint_depth = float(footprint_depth)
         if collision_padding is None:
             collision_padding = 0.5 * np.sqrt(3.0) * max(self.voxel_size, 0.0)
         if collision_padding < 0:
@@ -210,11 +217,20 @@ class AntipodalProposer:
         n_seeds = min(self.num_samples, len(obj_idx))
         seeds = rng.choice(len(obj_idx), size=n_seeds, replace=False)
         pi, qi, cos_p, cos_q = self._find_partners(O, NO, GO if L is not None else None, seeds)
-        if len(pi) == 0:
+        cp_, cq_, cosp_, cosq_, g_ = O[pi], O[qi], cos_p, cos_q, GO[pi]
+        if self.footprint_grasps:
+            fp, fq, fg = self._footprint_pairs(P[is_obj], groups[is_obj])
+            if len(fp):
+                # Unmeasured contacts: credit them half the antipodality score of an ideal pair.
+                c_half = np.full(len(fp), 0.5 * (1.0 + np.cos(self.cone_half_angle)))
+                cp_, cq_ = np.concatenate([cp_, fp]), np.concatenate([cq_, fq])
+                cosp_, cosq_ = np.concatenate([cosp_, c_half]), np.concatenate([cosq_, c_half])
+                g_ = np.concatenate([g_, fg])
+        if len(cp_) == 0:
             return GraspSet.empty()
 
         # 4./5. Approaches + collision check + score.
-        cand = self._evaluate(P, is_obj, O[pi], O[qi], cos_p, cos_q, GO[pi])
+        cand = self._evaluate(P, is_obj, cp_, cq_, cosp_, cosq_, g_)
         if cand is None:
             return GraspSet.empty()
         pos, rot, width, score, group = cand
@@ -229,6 +245,53 @@ class AntipodalProposer:
         return GraspSet.from_matrices(pos, rot, width, score, obj_ids)
 
     # ------------------------------------------------------------------ stages
+    def _footprint_pairs(self, O: np.ndarray, G: np.ndarray):
+        """Top-down contact pairs across each object's footprint (both xy principal axes).
+
+        Antipodal pairs need both contact surfaces to be seen; in a pile the lower sides of small or
+        lying objects are often hidden. Footprint pairs only need the object's top view: for each
+        object (segment or cluster) and each xy principal axis as closing axis, a slice across the
+        footprint at the centre (and at ±¼ of the length for long objects), ``footprint_depth`` below
+        the slice's top. They go through the same hand collision test and support count as the
+        antipodal pairs. Returns (p, q, group) arrays.
+        """
+        d_max = self.max_width - self.min_width_margin
+        z_min = self.table_z + self.table_clearance - PAD_Z_MIN + 0.002  # fingertips above the table
+        ps, qs, gs = [], [], []
+        for gid in np.unique(G):
+            pts = O[G == gid]
+            if len(pts) < 10:
+                continue
+            xy = pts[:, :2]
+            centre = xy.mean(axis=0)
+            _, vecs = np.linalg.eigh(np.cov((xy - centre).T))
+            for k in (0, 1):
+                ax, other = vecs[:, k], vecs[:, 1 - k]
+                s_ax, t_ax = (xy - centre) @ ax, (xy - centre) @ other
+                t_lo, t_hi = np.percentile(t_ax, [5, 95])
+                length = t_hi - t_lo
+                slices = [0.0] + ([-0.25 * length, 0.25 * length] if length > 0.06 else [])
+                for dt in slices:
+                    tc = 0.5 * (t_lo + t_hi) + dt
+                    band = np.abs(t_ax - tc) < 0.01
+                    if band.sum() < 5:
+                        continue
+                    lo, hi = np.percentile(s_ax[band], [2, 98])
+                    if not self.min_contact_distance <= hi - lo <= d_max:
+                        continue
+                    top = float(np.percentile(pts[band, 2], 95))
+                    z = max(top - self.footprint_depth, z_min)
+                    if z > top:
+                        continue
+                    mid = centre + ax * (0.5 * (lo + hi)) + other * tc
+                    half = ax * (0.5 * (hi - lo))
+                    ps.append([*(mid - half), z])
+                    qs.append([*(mid + half), z])
+                    gs.append(gid)
+        if not ps:
+            return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=G.dtype)
+        return np.asarray(ps), np.asarray(qs), np.asarray(gs, dtype=G.dtype)
+
     def _find_partners(self, O: np.ndarray, NO: np.ndarray, labels: np.ndarray | None, seeds: np.ndarray):
         """Best antipodal partner per seed: (seed idx, partner idx, cos at p, cos at q) of the valid seeds."""
         cos_t = np.cos(self.cone_half_angle)

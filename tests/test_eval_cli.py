@@ -1,0 +1,73 @@
+"""The rollout-evaluation CLI end to end: results table, files, and resume after a killed run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+CLI = [sys.executable, "-m", "eval.cli"]
+ARGS = ["--task", "pick", "--split", "seen", "--policy", "oracle", "--max-cases", "1",
+        "--camera-size", "64"]
+
+
+def _records(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines() if line.strip()]
+
+
+def test_killed_run_resumes_without_losing_or_repeating_episodes(tmp_path):
+    out = tmp_path / "res"
+    cmd = CLI + ARGS + ["--runs", "3", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 240
+    try:
+        while time.time() < deadline:
+            f = out / "episodes.jsonl"
+            if f.exists() and f.read_text().count("\n") >= 1:
+                break
+            if proc.poll() is not None:
+                pytest.fail("evaluation exited before the first episode was written")
+            time.sleep(0.2)
+        else:
+            pytest.fail("no episode finished within 240 s")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # a hard kill, like an OOM kill or a lost machine
+        proc.wait()
+    first = _records(out)
+    assert 1 <= len(first) < 3
+    # a half-written line from the kill must not break the resume
+    with open(out / "episodes.jsonl", "a") as f:
+        f.write('{"key": "pick_seen_00/run0')
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    recs = _records(out)
+    assert sorted(r["key"] for r in recs) == [f"pick_seen_00/run{r:02d}" for r in range(3)]
+    assert recs[: len(first)] == first  # finished episodes are kept verbatim, not re-run
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("success_rate", "success_ci95", "planning_steps_success", "planning_steps_all",
+                "grasp_success_rate", "declutter_rate", "cases"):
+        assert key in summary
+    assert summary["episodes"] == 3 and "pick_seen_00" in summary["cases"]
+    assert "overall" in done.stdout and "success [95% CI]" in done.stdout
+    assert summary["successes"] == sum(r["success"] for r in recs)
+
+
+def test_resume_with_other_settings_is_refused(tmp_path):
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "meta.json").write_text(json.dumps({"task": "pick", "policy": "random"}))
+    done = subprocess.run(CLI + ARGS + ["--runs", "1", "--out", str(out)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode != 0 and "policy" in done.stderr
+
+
+def test_catalogue_command_prints_both_splits():
+    done = subprocess.run(CLI + ["catalogue"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0
+    assert "red mug" in done.stdout and "unseen" in done.stdout

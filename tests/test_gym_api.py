@@ -1,0 +1,48 @@
+"""The gymnasium contract (gymnasium.utils.env_checker), with one justified skip.
+
+Skipped: ``check_env``'s steps with ``action_space.sample()``. A ``Box`` cannot express "unit
+quaternion", so a sampled action is an invalid grasp and the env rightly raises ``ValueError``
+(tested in test_pick_env). Every other check of ``check_env`` runs below, and the passive step
+checker and step determinism run with valid grasp actions instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from conftest import top_down_action
+from gymnasium.utils import env_checker
+from gymnasium.utils.passive_env_checker import (check_action_space, check_observation_space,
+                                                 env_reset_passive_checker, env_step_passive_checker)
+
+
+def test_env_checker_suite(small_env):
+    env = small_env
+    check_action_space(env.action_space)
+    env_checker.check_space_limit(env.action_space, "action")
+    check_observation_space(env.observation_space)
+    env_checker.check_space_limit(env.observation_space, "observation")
+    env_checker.check_seed_deprecation(env)
+    env_checker.check_reset_return_info_deprecation(env)
+    env_checker.check_reset_return_type(env)
+    env_checker.check_reset_seed_determinism(env)
+    env_checker.check_reset_options(env)
+    env_reset_passive_checker(env, seed=0)
+    env_step_passive_checker(env, top_down_action(0.0, 0.0, 0.03))
+
+
+def test_step_determinism_with_valid_action(small_env):
+    action = top_down_action(0.02, 0.01, 0.03)
+    small_env.reset(seed=7)
+    o1, r1, te1, tr1, i1 = small_env.step(action)
+    small_env.reset(seed=7)
+    o2, r2, te2, tr2, i2 = small_env.step(action)
+    assert env_checker.data_equivalence(o1, o2, exact=True)
+    assert (r1, te1, tr1) == (r2, te2, tr2)
+    i1.pop("attempt_time_s"), i2.pop("attempt_time_s")  # wall-clock time differs by nature
+    assert i1 == i2
+
+
+def test_action_space_bounds_and_dtype(small_env):
+    space = small_env.action_space
+    assert space.shape == (8,) and space.dtype == np.float32
+    assert space.contains(top_down_action(0.0, 0.0, 0.03))
