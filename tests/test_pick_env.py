@@ -98,7 +98,7 @@ def test_observation_matches_space_and_segmentation_is_object_indices(small_env)
     on_table = [i for i in range(len(info["object_ids"])) if i not in small_env.unwrapped.removed]
     assert set(np.unique(seg)) - {-1} <= set(on_table)
     assert len(set(np.unique(seg)) - {-1}) >= max(1, len(on_table) // 2)  # most objects are seen
-    pts = obs["points"][seg >= 0]
+    pts = obs["points"][obs["valid"] > 0][seg >= 0]
     assert np.all(np.abs(pts[:, :2]) < 0.3) and np.all(pts[:, 2] > -0.01)  # objects lie on the table pile
     assert info["instruction"] == obs["instruction"] and len(info["target_indices"]) >= 1
 

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import sapien
 import torch
+from gymnasium.utils import seeding as gym_seeding
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
@@ -162,6 +163,16 @@ class ClutterPickEnv(BaseEnv):
         self._object_entities = {o._objs[0]: i for i, o in enumerate(self.objects)}
 
     # ------------------------------------------------------------------ episode life cycle
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """ManiSkill reset (rebuilds the scene from ``seed`` / ``options["scene"]``).
+
+        Also seeds gymnasium's ``np_random`` the way ``gym.Env.reset`` would; ManiSkill does not.
+        """
+        if seed is not None or self._np_random is None:
+            first = seed[0] if isinstance(seed, (list, tuple, np.ndarray)) else seed
+            self._np_random, self._np_random_seed = gym_seeding.np_random(None if first is None else int(first))
+        return super().reset(seed=seed, options=options)
+
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         self.table_scene.initialize(env_idx)
         self._set_robot(PARK_QPOS)
