@@ -16,27 +16,28 @@ LINEAR_DAMPING = 0.05
 RESTITUTION = 0.0
 
 
-def collision_volume(spec: ObjectSpec) -> float:
-    """Total volume (m³) of the object's convex collision parts."""
-    _, parts = mesh_paths(spec)
-    return float(sum(trimesh.load(p, force="mesh").volume for p in parts))
-
-
 def build_object(scene, spec: ObjectSpec, name: str, initial_pose: sapien.Pose) -> Actor:
     """A dynamic actor with one convex collision shape per part and the coloured visual mesh.
 
     The density is chosen so the actor's mass equals ``spec.mass`` (kg).
     """
     visual, parts = mesh_paths(spec)
-    volumes = [float(trimesh.load(p, force="mesh").volume) for p in parts]
+    scale = [float(spec.geometry.get("scale", 1.0))] * 3
+    volumes = [float(trimesh.load(p, force="mesh").volume) * scale[0] ** 3 for p in parts]
     density = spec.mass / max(sum(volumes), 1e-9)
     material = sapien.pysapien.physx.PhysxMaterial(
         static_friction=spec.friction, dynamic_friction=spec.friction, restitution=RESTITUTION)
     builder = scene.create_actor_builder()
-    for p in parts:
-        builder.add_convex_collision_from_file(str(p), material=material, density=density)
-    builder.add_visual_from_file(str(visual), material=sapien.render.RenderMaterial(
-        base_color=list(np.asarray(spec.rgba, dtype=float))))
+    if spec.geometry.get("kind") == "ycb":
+        # ManiSkill's YCB collision file holds several convex pieces, one per mesh group.
+        builder.add_multiple_convex_collisions_from_file(str(parts[0]), scale=scale, material=material,
+                                                         density=density)
+        builder.add_visual_from_file(str(visual), scale=scale)  # textured: keep its own material
+    else:
+        for p in parts:
+            builder.add_convex_collision_from_file(str(p), material=material, density=density)
+        builder.add_visual_from_file(str(visual), material=sapien.render.RenderMaterial(
+            base_color=list(np.asarray(spec.rgba, dtype=float))))
     builder.initial_pose = initial_pose
     actor = builder.build(name=name)
     for body in actor._bodies:

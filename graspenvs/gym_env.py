@@ -116,3 +116,20 @@ def make_clutter_pick(privileged: bool = True, **kwargs) -> gym.Env:
     from graspenvs.tasks.clutter_pick import ClutterPickEnv
 
     return GraspEnvWrapper(ClutterPickEnv(**cpu_defaults(kwargs)), privileged=privileged)
+
+
+def make_vector_env(env_id: str = "graspenvs/ClutterPick-v0", num_envs: int = 2, **kwargs) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of ``env_id``, one simulator per worker process (forkserver start).
+
+    ManiSkill's CPU backend holds one scene per env, so parallelism is across processes. Each worker
+    uses ~0.7 GB of memory; on a 2-core machine more than 2 workers do not go faster.
+    """
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+
+    def factory():
+        import graspenvs  # noqa: F401  (registers the ids in the worker)
+
+        return gym.make(env_id, **kwargs)
+
+    return gym.vector.AsyncVectorEnv([factory] * num_envs, shared_memory=False, context="forkserver")

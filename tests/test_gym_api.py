@@ -46,3 +46,17 @@ def test_action_space_bounds_and_dtype(small_env):
     space = small_env.action_space
     assert space.shape == (8,) and space.dtype == np.float32
     assert space.contains(top_down_action(0.0, 0.0, 0.03))
+
+
+def test_vector_env_runs_one_simulator_per_process():
+    from graspenvs.gym_env import make_vector_env
+
+    venv = make_vector_env(num_envs=2, num_objects=4, camera_width=32, camera_height=32)
+    try:
+        obs, info = venv.reset(seed=[1, 2])
+        assert obs["points"].shape == (2, 3 * 32 * 32, 3) and len(obs["instruction"]) == 2
+        assert list(info["objects_initial"]) == [4, 4] or min(info["objects_initial"]) >= 3
+        obs, reward, term, trunc, info = venv.step(np.stack([top_down_action(0.3, 0.4, 0.03)] * 2))
+        assert list(info["attempts"]) == [1, 1] and reward.shape == (2,)
+    finally:
+        venv.close()

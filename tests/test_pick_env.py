@@ -114,3 +114,11 @@ def test_env_constructor_rejects_bad_arguments():
         gym.make("graspenvs/ClutterPick-v0", num_objects=500)
     with pytest.raises(ValueError, match="obs_mode"):
         gym.make("graspenvs/ClutterPick-v0", obs_mode="state")
+
+
+def test_ycb_without_local_assets_is_a_clear_error_not_a_download(monkeypatch, tmp_path):
+    import gymnasium as gym
+
+    monkeypatch.setenv("GRASPENVS_YCB_DIR", str(tmp_path / "no_ycb_here"))
+    with pytest.raises(FileNotFoundError, match="download_asset ycb"):
+        gym.make("graspenvs/ClutterPick-v0", object_set="ycb")

@@ -104,9 +104,9 @@ class ClutterPickEnv(BaseEnv):
         if kwargs.setdefault("control_mode", "pd_joint_pos") != "pd_joint_pos":
             raise ValueError("ClutterPick executes grasp primitives with control_mode='pd_joint_pos'")
         kwargs.setdefault("reward_mode", "sparse")
-        if kwargs.get("num_envs", 1) != 1:
+        if kwargs.get("num_envs", 1) != 1:  # see graspenvs.gym_env.make_vector_env
             raise ValueError("ClutterPick runs one scene per env on the CPU backend; use a vector "
-                             "env of processes for parallelism (graspenvs.make_vector_env)")
+                             "env of processes for parallelism (graspenvs.gym_env.make_vector_env)")
         self.catalogue = load_catalogue(object_set)
         self.split_specs = self.catalogue.split(split)
         if num_objects > len(self.split_specs):
@@ -116,6 +116,7 @@ class ClutterPickEnv(BaseEnv):
         self.camera_width, self.camera_height, self.num_cameras = camera_width, camera_height, num_cameras
         self.objects: list[Actor] = []
         self.specs: list = []
+        self.control_steps = 0  # 20 Hz control steps executed by primitives since construction
         self._scene_options: ClutterScene | None = None
         super().__init__(*args, robot_uids=robot_uids, reconfiguration_freq=1, **kwargs)
 
@@ -288,6 +289,7 @@ class ClutterPickEnv(BaseEnv):
         """One 20 Hz control step: joint targets for the 7 arm joints + a normalised gripper action."""
         action = torch.cat([arm_qpos.reshape(-1).float(), torch.tensor([gripper], dtype=torch.float32)])
         self._step_action(action[None])
+        self.control_steps += 1
 
     def tcp_position(self) -> np.ndarray:
         return self.agent.tcp.pose.p[0].numpy().astype(np.float64)
