@@ -16,8 +16,8 @@ import gymnasium as gym
 import numpy as np
 
 import graspenvs  # noqa: F401
-from graspenvs.grasp_primitive import execute_grasp, parse_grasp_action
 from grasp_models.registry import make_proposer
+from graspenvs.grasp_primitive import execute_grasp, parse_grasp_action
 
 
 def main() -> None:

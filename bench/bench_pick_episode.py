@@ -15,8 +15,8 @@ import gymnasium as gym
 
 import graspenvs  # noqa: F401
 from eval.rollout import EpisodeSpec, run_episode
-from graspenvs.cases import load_cases
 from grasp_models.registry import make_proposer
+from graspenvs.cases import load_cases
 from policies import make_policy
 
 

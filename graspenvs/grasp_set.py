@@ -80,12 +80,12 @@ class GraspSet:
         self.object_ids = np.asarray(self.object_ids, dtype=np.int64).reshape(k)
 
     @classmethod
-    def empty(cls) -> "GraspSet":
+    def empty(cls) -> GraspSet:
         return cls(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64))
 
     @classmethod
     def from_matrices(cls, positions: np.ndarray, rotations: np.ndarray, widths: np.ndarray,
-                      scores: np.ndarray, object_ids: np.ndarray | None = None) -> "GraspSet":
+                      scores: np.ndarray, object_ids: np.ndarray | None = None) -> GraspSet:
         """Build from (K, 3) positions and (K, 3, 3) rotation matrices (columns x, closing, approach)."""
         rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
         quats = matrix_to_quat_wxyz(rotations) if len(rotations) else np.zeros((0, 4))
@@ -94,7 +94,7 @@ class GraspSet:
     def __len__(self) -> int:
         return len(self.positions)
 
-    def __getitem__(self, idx) -> "GraspSet":
+    def __getitem__(self, idx) -> GraspSet:
         """Subset by an index array, slice or boolean mask (always returns a GraspSet)."""
         if isinstance(idx, (int, np.integer)):
             idx = [int(idx)]
@@ -111,7 +111,7 @@ class GraspSet:
         """(K, 3) unit approach directions (TCP +z) in the world frame."""
         return self.rotations[:, :, 2]
 
-    def sorted(self) -> "GraspSet":
+    def sorted(self) -> GraspSet:
         """Copy sorted by descending score (stable, so ties keep proposer order)."""
         return self[np.argsort(-self.scores, kind="stable")]
 
@@ -125,5 +125,5 @@ class GraspSet:
         return {k: getattr(self, k).tolist() for k in ("positions", "quats_wxyz", "widths", "scores", "object_ids")}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "GraspSet":
+    def from_dict(cls, d: dict) -> GraspSet:
         return cls(**{k: np.asarray(d[k]) for k in ("positions", "quats_wxyz", "widths", "scores", "object_ids")})

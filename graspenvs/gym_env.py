@@ -14,8 +14,8 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from graspenvs.grasp_set import ACTION_DIM, PANDA_MAX_WIDTH
 from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
+from graspenvs.grasp_set import ACTION_DIM, PANDA_MAX_WIDTH
 
 INSTRUCTION_MAX_LENGTH = 200
 INSTRUCTION_CHARSET = frozenset(string.ascii_letters + string.digits + " ,.'-/&")

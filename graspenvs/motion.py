@@ -44,7 +44,7 @@ class ArmPlanner:
     root_pose: Pose  # robot base pose in the world
 
     @classmethod
-    def for_agent(cls, agent) -> "ArmPlanner":
+    def for_agent(cls, agent) -> ArmPlanner:
         arm = agent.controller.controllers["arm"]
         kin = Kinematics(agent.urdf_path, agent.ee_link_name, agent.robot, arm.active_joint_indices)
         return cls(kin, agent.robot.pose)

@@ -56,7 +56,7 @@ class ClutterScene:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "ClutterScene":
+    def from_dict(cls, d: dict[str, Any]) -> ClutterScene:
         return cls(**d)
 
     def to_json(self) -> str:

@@ -3,4 +3,4 @@
 from policies.base import GraspPolicy
 from policies.heuristic import POLICIES, OraclePolicy, RandomPolicy, TopScorePolicy, make_policy
 
-__all__ = ["GraspPolicy", "POLICIES", "OraclePolicy", "RandomPolicy", "TopScorePolicy", "make_policy"]
+__all__ = ["POLICIES", "GraspPolicy", "OraclePolicy", "RandomPolicy", "TopScorePolicy", "make_policy"]

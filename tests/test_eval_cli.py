@@ -44,7 +44,7 @@ def test_killed_run_resumes_without_losing_or_repeating_episodes(tmp_path):
     # a half-written line from the kill must not break the resume
     with open(out / "episodes.jsonl", "a") as f:
         f.write('{"key": "pick_seen_00/run0')
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr[-2000:]
     recs = _records(out)
     assert sorted(r["key"] for r in recs) == [f"pick_seen_00/run{r:02d}" for r in range(3)]
@@ -62,12 +62,12 @@ def test_resume_with_other_settings_is_refused(tmp_path):
     out = tmp_path / "res"
     out.mkdir()
     (out / "meta.json").write_text(json.dumps({"task": "pick", "policy": "random"}))
-    done = subprocess.run(CLI + ARGS + ["--runs", "1", "--out", str(out)], capture_output=True, text=True,
+    done = subprocess.run(CLI + ARGS + ["--runs", "1", "--out", str(out)], capture_output=True, text=True, check=False,
                           timeout=300)
     assert done.returncode != 0 and "policy" in done.stderr
 
 
 def test_catalogue_command_prints_both_splits():
-    done = subprocess.run(CLI + ["catalogue"], capture_output=True, text=True, timeout=120)
+    done = subprocess.run(CLI + ["catalogue"], capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 0
     assert "red mug" in done.stdout and "unseen" in done.stdout

@@ -11,8 +11,12 @@ from __future__ import annotations
 import numpy as np
 from conftest import top_down_action
 from gymnasium.utils import env_checker
-from gymnasium.utils.passive_env_checker import (check_action_space, check_observation_space,
-                                                 env_reset_passive_checker, env_step_passive_checker)
+from gymnasium.utils.passive_env_checker import (
+    check_action_space,
+    check_observation_space,
+    env_reset_passive_checker,
+    env_step_passive_checker,
+)
 
 
 def test_env_checker_suite(small_env):
@@ -56,7 +60,7 @@ def test_vector_env_runs_one_simulator_per_process():
         obs, info = venv.reset(seed=[1, 2])
         assert obs["points"].shape == (2, 3 * 32 * 32, 3) and len(obs["instruction"]) == 2
         assert list(info["objects_initial"]) == [4, 4] or min(info["objects_initial"]) >= 3
-        obs, reward, term, trunc, info = venv.step(np.stack([top_down_action(0.3, 0.4, 0.03)] * 2))
+        obs, reward, _term, _trunc, info = venv.step(np.stack([top_down_action(0.3, 0.4, 0.03)] * 2))
         assert list(info["attempts"]) == [1, 1] and reward.shape == (2,)
     finally:
         venv.close()

@@ -9,10 +9,10 @@ from conftest import single_object_scene, top_down_action
 
 def test_known_good_grasp_lifts_isolated_block(small_env):
     scene = single_object_scene("block_blue", xy=(0.05, 0.0))
-    obs, info = small_env.reset(seed=0, options={"scene": scene})
+    _, info = small_env.reset(seed=0, options={"scene": scene})
     z0 = small_env.unwrapped.objects[0].pose.p[0, 2].item()
     assert info["objects_initial"] == 1 and info["target_indices"] == [0]
-    obs, reward, terminated, truncated, info = small_env.step(top_down_action(0.05, 0.0, z0))
+    _obs, reward, terminated, truncated, info = small_env.step(top_down_action(0.05, 0.0, z0))
     assert info["lifted_object"] == 0 and info["failure_reason"] == ""
     assert info["success"] and reward == 1.0 and terminated and not truncated
     assert info["termination"] == "success" and info["objects_remaining"] == 0
@@ -43,7 +43,7 @@ def test_wrong_object_is_removed_and_episode_goes_on(small_env):
                          instruction="give me the red block", target_indices=[1])
     small_env.reset(seed=0, options={"scene": scene})
     z = small_env.unwrapped.objects[0].pose.p[0, 2].item()
-    _, _, terminated, truncated, info = small_env.step(top_down_action(0.05, -0.08, z))
+    _, _, terminated, _truncated, info = small_env.step(top_down_action(0.05, -0.08, z))
     assert info["lifted_object"] == 0 and not info["lifted_is_target"] and not info["success"]
     assert not terminated and info["objects_remaining"] == 1 and info["targets_remaining"] == 1
     assert 0 in small_env.unwrapped.removed

@@ -74,7 +74,7 @@ class ClutterPickEnv(BaseEnv):
     Version history: v0 — first release.
     """
 
-    SUPPORTED_ROBOTS = ["panda"]
+    SUPPORTED_ROBOTS = ("panda",)
     SUPPORTED_OBS_MODES = ("pointcloud",)
     SUPPORTED_REWARD_MODES = ("sparse", "none")
 
@@ -159,7 +159,7 @@ class ClutterPickEnv(BaseEnv):
         self.ready_qpos = torch.as_tensor(READY_QPOS, dtype=torch.float32)[None]
         agent = self.agent
         self._finger_entities = (agent.finger1_link._objs[0].entity, agent.finger2_link._objs[0].entity)
-        hand = [link for link in agent.robot.get_links() if link.name == "panda_hand"][0]
+        hand = next(link for link in agent.robot.get_links() if link.name == "panda_hand")
         self._hand_entity = hand._objs[0].entity
         self._object_entities = {o._objs[0]: i for i, o in enumerate(self.objects)}
 
@@ -384,7 +384,8 @@ class ClutterPickEnv(BaseEnv):
         Keys: ``success`` (bool), ``attempts`` (int, grasp attempts so far = planning steps),
         ``lifted_object`` (scene index lifted by the last attempt, -1 none), ``lifted_is_target``,
         ``failure_reason`` ("" or one of unreachable / collision / empty / slipped),
-        ``attempt_time_s``, ``objects_initial``, ``objects_remaining``, ``objects_removed``,
+        ``attempt_time_s``, ``objects_initial``, ``objects_remaining`` (on the table),
+        ``objects_removed`` (lifted out by grasps; objects knocked off the table do not count),
         ``target_indices`` (privileged), ``targets_remaining``, ``object_ids`` (catalogue ids),
         ``instruction``, ``termination`` ("" while running, else success / targets_gone / max_attempts).
         """
@@ -407,7 +408,7 @@ class ClutterPickEnv(BaseEnv):
             "attempt_time_s": float(o.wall_time_s) if o is not None else 0.0,
             "objects_initial": int(self.objects_initial),
             "objects_remaining": int(remaining),
-            "objects_removed": int(self.objects_initial - remaining),
+            "objects_removed": len(self.lifted_history),
             "target_indices": list(self.target_indices),
             "targets_remaining": len(self.targets_remaining()),
             "object_ids": [s.id for s in self.specs],
