@@ -14,6 +14,7 @@ recomputed from those records at the end. Re-running with the same ``--out`` res
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 import time
 from pathlib import Path
@@ -21,11 +22,13 @@ from typing import Any
 
 from tqdm import tqdm
 
+import graspenvs
 from eval.executor import InProcessExecutor, Job, LocalProcessExecutor
 from eval.metrics import summarise
 from eval.records import EpisodeLog, write_summary
 from eval.rollout import EpisodeSpec, run_job
 from eval.table import print_results
+from graspenvs.objects import load_catalogue
 
 TASK_ENV_IDS = {"pick": "graspenvs/ClutterPick-v0"}
 BENCHMARK_SEED = 1234  # A²'s seed; run r of a case uses seed BENCHMARK_SEED + r
@@ -46,6 +49,13 @@ def _episode_specs(args) -> list[EpisodeSpec]:
             for c in cases for r in range(args.runs)]
 
 
+def _cases_digest(task: str, split: str) -> str:
+    """Content hash of the case file, so a resume never mixes results from different cases."""
+    from graspenvs.cases import case_file
+
+    return hashlib.sha256(case_file(task, split).read_bytes()).hexdigest()[:16]
+
+
 def run_eval(args) -> dict[str, Any]:
     out = Path(args.out)
     log = EpisodeLog(out)
@@ -57,7 +67,10 @@ def run_eval(args) -> dict[str, Any]:
     specs = _episode_specs(args)
     log.check_or_write_meta({"task": args.task, "split": args.split, "policy": args.policy,
                              "proposer": args.proposer, "runs": args.runs, "seed": args.seed,
-                             "episodes": args.episodes, "max_cases": args.max_cases, "env": cfg})
+                             "episodes": args.episodes, "max_cases": args.max_cases, "env": cfg,
+                             "graspenvs_version": graspenvs.__version__,
+                             "catalogue_version": load_catalogue().version,
+                             "cases_sha256": _cases_digest(args.task, args.split) if args.episodes is None else None})
     done = log.done_keys()
     todo = [Job(s.key, {"cfg": cfg, "spec": s.__dict__}) for s in specs if s.key not in done]
     if done:
