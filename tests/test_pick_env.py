@@ -99,7 +99,8 @@ def test_observation_matches_space_and_segmentation_is_object_indices(small_env)
     assert set(np.unique(seg)) - {-1} <= set(on_table)
     assert len(set(np.unique(seg)) - {-1}) >= max(1, len(on_table) // 2)  # most objects are seen
     pts = obs["points"][obs["valid"] > 0][seg >= 0]
-    assert np.all(np.abs(pts[:, :2]) < 0.3) and np.all(pts[:, 2] > -0.01)  # objects lie on the table pile
+    centre = np.asarray(small_env.unwrapped.pile_center)
+    assert np.all(np.linalg.norm(pts[:, :2] - centre, axis=1) < 0.32) and np.all(pts[:, 2] > -0.01)
     assert info["instruction"] == obs["instruction"] and len(info["target_indices"]) >= 1
 
 

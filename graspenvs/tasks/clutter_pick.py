@@ -79,8 +79,10 @@ class ClutterPickEnv(BaseEnv):
     SUPPORTED_REWARD_MODES = ("sparse", "none")
 
     max_attempts = 8
-    pile_radius = 0.10          # m, drop disc around pile_center (reach: top-down IK fails past x≈0.19)
-    pile_center = (0.0, 0.0)
+    pile_radius = 0.10          # m, drop disc around pile_center
+    # Top-down grasps are IK-feasible for x ≤ 0.15 (all y) and down to x = -0.30 with the base at
+    # x = -0.615 (bench: reach grid in the issue note), so the pile sits a little towards the robot.
+    pile_center = (-0.08, 0.0)
     drop_batch = 3              # objects released together; then the pile settles
     drop_clearance = 0.01       # m gap between an object's lowest point and the pile top at release
     settle_lin_vel = 5e-3       # m/s: a pile is static when every object is below both limits
@@ -123,14 +125,16 @@ class ClutterPickEnv(BaseEnv):
     # ------------------------------------------------------------------ ManiSkill configuration
     @property
     def _default_sensor_configs(self):
-        eyes = [[0.45, 0.0, 0.55], [-0.05, 0.5, 0.55], [-0.05, -0.5, 0.55]][: self.num_cameras]
-        target = [self.pile_center[0], self.pile_center[1], 0.03]
+        cx, cy = self.pile_center
+        eyes = [[cx + 0.45, cy, 0.55], [cx - 0.05, cy + 0.5, 0.55], [cx - 0.05, cy - 0.5, 0.55]][: self.num_cameras]
+        target = [cx, cy, 0.03]
         return [CameraConfig(f"cam{i}", sapien_utils.look_at(eye, target), self.camera_width,
                              self.camera_height, fov=0.9, near=0.05, far=1.5) for i, eye in enumerate(eyes)]
 
     @property
     def _default_human_render_camera_configs(self):
-        return CameraConfig("render_camera", sapien_utils.look_at([0.55, 0.55, 0.5], [0.0, 0.0, 0.05]),
+        cx, cy = self.pile_center
+        return CameraConfig("render_camera", sapien_utils.look_at([cx + 0.55, cy + 0.55, 0.5], [cx, cy, 0.05]),
                             512, 512, fov=1.0, near=0.01, far=10)
 
     def _load_agent(self, options: dict):
