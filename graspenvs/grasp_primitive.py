@@ -4,10 +4,13 @@ Sequence (world frame, metres): IK for the whole path first (unreachable ⇒ a f
 moves) → joint-space move to the pre-grasp pose ``PREGRASP_OFFSET`` behind the grasp along the
 approach axis, fingers open → straight approach along +z of the TCP (approach axis) → close → straight
 vertical lift by ``LIFT_HEIGHT`` → check which object is held between both fingers. No rendering.
+A blocked approach (hand body pushing on an object, or the TCP held back) aborts the attempt
+("collision"); the env then parks the arm (a reset of its joints, not a simulated motion).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,7 +98,6 @@ def plan_grasp(planner, grasp: GraspAction, q_ready: torch.Tensor):
     candidates = [grasp.rotation, _flip_about_approach(grasp.rotation)]
     # Prefer the orientation whose x axis points like the rest pose's (x ≈ +world x for top-down).
     candidates.sort(key=lambda R: -R[0, 0])
-    approach = None
     for R in candidates:
         pre = grasp.position - PREGRASP_OFFSET * R[:, 2]
         pre_q = planner.ik(pre, R, q_ready)
@@ -116,8 +118,6 @@ def plan_grasp(planner, grasp: GraspAction, q_ready: torch.Tensor):
 
 def execute_grasp(env, grasp: GraspAction) -> GraspOutcome:
     """Run one grasp attempt in ``env`` (a :class:`graspenvs.tasks.clutter_pick.ClutterPickEnv`)."""
-    import time
-
     t0 = time.perf_counter()
     agent = env.agent
     q_start = agent.robot.get_qpos().clone()
@@ -137,9 +137,9 @@ def execute_grasp(env, grasp: GraspAction) -> GraspOutcome:
     for q in approach:
         env.control_step(q, open_a)
         if env.palm_contact_force() > PALM_FORCE_LIMIT:
-            return _abort(env, q, open_a, "collision", t0)
+            return GraspOutcome(-1, "collision", time.perf_counter() - t0)
     if _converge(env, approach[-1], open_a, grasp.position) > TRACKING_TOLERANCE:
-        return _abort(env, approach[-1], open_a, "collision", t0)
+        return GraspOutcome(-1, "collision", time.perf_counter() - t0)
 
     heights_before = env.object_heights()
     for _ in range(CLOSE_STEPS):
@@ -168,11 +168,3 @@ def _converge(env, q, grip: float, target: np.ndarray) -> float:
         env.control_step(q, grip)
         err = float(np.linalg.norm(env.tcp_position() - target))
     return err
-
-
-def _abort(env, q, grip, reason: str, t0: float) -> GraspOutcome:
-    """Stop where blocked; the env returns the arm to rest afterwards."""
-    import time
-
-    env.control_step(q, grip)
-    return GraspOutcome(-1, reason, time.perf_counter() - t0)

@@ -22,6 +22,8 @@ INSTRUCTION_CHARSET = frozenset(string.ascii_letters + string.digits + " ,.'-/&"
 # Points outside this box (world frame, m) are flagged invalid: far floor, walls, the sky.
 CLOUD_LOW = np.array([-0.45, -0.55, -0.02])
 CLOUD_HIGH = np.array([0.45, 0.55, 0.45])
+POINT_LIMIT = 10.0  # m: point coordinates are clipped to ±this (pixels that see nothing lie far away)
+MAX_SCENE_OBJECTS = 1024  # upper bound of segmentation indices in the observation space
 
 
 def cpu_defaults(kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -62,15 +64,15 @@ class GraspEnvWrapper(gym.Wrapper):
         base = env.unwrapped
         n = base.num_cameras * base.camera_width * base.camera_height
         obs_spaces: dict[str, spaces.Space] = {
-            "points": spaces.Box(-np.inf, np.inf, (n, 3), np.float32),
+            "points": spaces.Box(-POINT_LIMIT, POINT_LIMIT, (n, 3), np.float32),
             "rgb": spaces.Box(0, 255, (n, 3), np.uint8),
             "valid": spaces.MultiBinary(n),
-            "qpos": spaces.Box(-np.inf, np.inf, (9,), np.float32),
-            "tcp_pose": spaces.Box(-np.inf, np.inf, (7,), np.float32),
+            "qpos": spaces.Box(-2 * np.pi, 2 * np.pi, (9,), np.float32),
+            "tcp_pose": spaces.Box(-POINT_LIMIT, POINT_LIMIT, (7,), np.float32),
             "instruction": spaces.Text(INSTRUCTION_MAX_LENGTH, min_length=0, charset=INSTRUCTION_CHARSET),
         }
         if privileged:
-            obs_spaces["segmentation"] = spaces.Box(-1, np.iinfo(np.int64).max, (n,), np.int64)
+            obs_spaces["segmentation"] = spaces.Box(-1, MAX_SCENE_OBJECTS - 1, (n,), np.int64)
         self.observation_space = spaces.Dict(obs_spaces)
         low = np.concatenate([WORKSPACE_LOW, -np.ones(4), [0.0]]).astype(np.float32)
         high = np.concatenate([WORKSPACE_HIGH, np.ones(4), [PANDA_MAX_WIDTH]]).astype(np.float32)
@@ -80,7 +82,7 @@ class GraspEnvWrapper(gym.Wrapper):
         base = self.env.unwrapped
         pc = obs["pointcloud"]
         xyzw = pc["xyzw"][0].cpu().numpy()
-        pts = xyzw[:, :3].astype(np.float32)
+        pts = np.clip(xyzw[:, :3], -POINT_LIMIT, POINT_LIMIT).astype(np.float32)
         valid = (xyzw[:, 3] > 0) & np.all(pts > CLOUD_LOW, axis=1) & np.all(pts < CLOUD_HIGH, axis=1)
         out = {
             "points": pts,
