@@ -80,13 +80,19 @@ class TopScorePolicy:
     def reset(self, seed: int | None = None) -> None:
         self.memory.reset()
 
+    def preferred(self, proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
+        """Mask of proposals to choose among when any is left (all of them here)."""
+        return np.ones(len(proposals), dtype=bool)
+
     def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
         self.memory.update(info)
-        scores = np.where(self.memory.allowed(proposals), proposals.scores, -np.inf)
+        allowed = self.memory.allowed(proposals)
+        pool = self.preferred(proposals, info) & allowed
+        scores = np.where(pool if pool.any() else allowed, proposals.scores, -np.inf)
         return self.memory.chose(proposals, int(np.argmax(scores)))
 
 
-class OraclePolicy:
+class OraclePolicy(TopScorePolicy):
     """Privileged: the best-scored proposal on an acceptable target.
 
     A proposal's object is the one it was made for (``proposals.object_ids``, which proposers fill
@@ -98,19 +104,8 @@ class OraclePolicy:
     name = "oracle"
     privileged = True
 
-    def __init__(self) -> None:
-        self.memory = FailedGraspMemory()
-
-    def reset(self, seed: int | None = None) -> None:
-        self.memory.reset()
-
-    def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
-        self.memory.update(info)
-        allowed = self.memory.allowed(proposals)
-        targets = np.asarray(info["target_indices"], dtype=np.int64)
-        on_target = np.isin(proposals.object_ids, targets) & allowed
-        scores = np.where(on_target if on_target.any() else allowed, proposals.scores, -np.inf)
-        return self.memory.chose(proposals, int(np.argmax(scores)))
+    def preferred(self, proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
+        return np.isin(proposals.object_ids, np.asarray(info["target_indices"], dtype=np.int64))
 
 
 POLICIES = {"random": RandomPolicy, "top_score": TopScorePolicy, "oracle": OraclePolicy}
