@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from eval.executor import Job
+from graspenvs.grasp_set import GraspSet
 from graspenvs.scene import ClutterScene
 
 
@@ -27,6 +28,13 @@ class EpisodeSpec:
     run: int
     seed: int
     scene: dict | None = None  # ClutterScene.to_dict() for benchmark cases
+
+
+def within_action_space(proposals: GraspSet, space: gym.spaces.Box) -> GraspSet:
+    """Drop proposals whose position lies outside the env's action bounds (the env would refuse them)."""
+    lo, hi = space.low[:3], space.high[:3]
+    inside = np.all((proposals.positions >= lo) & (proposals.positions <= hi), axis=1)
+    return proposals if inside.all() else proposals[np.flatnonzero(inside)]
 
 
 def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: str,
@@ -47,6 +55,7 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
             segmentation=obs["segmentation"][obs["valid"] > 0] if "segmentation" in obs else None,
             rng=rng)
         propose_s = time.perf_counter() - t_prop
+        proposals = within_action_space(proposals, env.action_space)
         if len(proposals) == 0:
             termination = "no_candidate"
             break

@@ -32,9 +32,11 @@ CLOSE_STEPS = 8             # control steps to close the gripper
 SETTLE_STEPS = 2            # extra control steps at the end of the lift
 MAX_CONVERGE_STEPS = 10     # control steps allowed for the PD arm to catch up at a segment's end
 
-# Action bounds: the reachable tabletop region in front of the Panda (base at x = -0.615).
-WORKSPACE_LOW = np.array([-0.35, -0.45, -0.005])
-WORKSPACE_HIGH = np.array([0.35, 0.45, 0.50])
+# Action bounds (world frame, m): the table region in front of the Panda (base at x = -0.615),
+# generously larger than what IK can reach; a pose inside the box but out of reach is a failed
+# attempt ("unreachable"), a pose outside it is an error.
+WORKSPACE_LOW = np.array([-0.50, -0.50, -0.005])
+WORKSPACE_HIGH = np.array([0.40, 0.50, 0.50])
 QUAT_NORM_TOLERANCE = 1e-2
 
 FAILURE_REASONS = ("unreachable", "collision", "empty", "slipped")

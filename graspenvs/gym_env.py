@@ -20,8 +20,8 @@ from graspenvs.grasp_set import ACTION_DIM, PANDA_MAX_WIDTH
 INSTRUCTION_MAX_LENGTH = 200
 INSTRUCTION_CHARSET = frozenset(string.ascii_letters + string.digits + " ,.'-/&")
 # Points outside this box (world frame, m) are flagged invalid: far floor, walls, the sky.
-CLOUD_LOW = np.array([-0.45, -0.55, -0.02])
-CLOUD_HIGH = np.array([0.45, 0.55, 0.45])
+CLOUD_LOW = np.array([-0.50, -0.55, -0.02])
+CLOUD_HIGH = np.array([0.40, 0.55, 0.45])
 POINT_LIMIT = 10.0  # m: point coordinates are clipped to ±this (pixels that see nothing lie far away)
 MAX_SCENE_OBJECTS = 1024  # upper bound of segmentation indices in the observation space
 
