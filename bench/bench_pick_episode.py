@@ -1,7 +1,7 @@
 """Wall time of whole pick episodes with the analytic proposer, cameras included (target median ≤ 2 s).
 
-Also splits the time into reset (scene rebuild + settle or case load), proposer, primitive, and the
-rest (observation rendering, settling after each attempt).
+Also splits the time into proposer, primitives, and the rest (reset: scene rebuild + case load +
+settle; observation rendering; settling after each attempt).
 Run: ``.venv/bin/python bench/bench_pick_episode.py [--episodes 10] [--policy oracle]``
 """
 
@@ -28,12 +28,9 @@ def main() -> None:
     env = gym.make("graspenvs/ClutterPick-v0")
     proposer, policy = make_proposer("antipodal"), make_policy(args.policy)
     cases = load_cases("pick", "seen")
-    total, reset, prop, prim, attempts = [], [], [], [], []
+    total, prop, prim, attempts = [], [], [], []
     for e in range(args.episodes):
         case = cases[e % len(cases)]
-        t0 = time.perf_counter()
-        env.reset(seed=1234, options={"scene": case})
-        reset.append(time.perf_counter() - t0)
         spec = EpisodeSpec(key=f"bench/{e}", task="pick", split="seen", case_id=case.case_id, run=e,
                            seed=1234 + e, scene=case.to_dict())
         t0 = time.perf_counter()
@@ -45,9 +42,10 @@ def main() -> None:
     med = statistics.median
     print(f"episodes: {len(total)}  attempts per episode: median {med(attempts)}")
     print(f"pick episode wall time: median {med(total):.2f} s  max {max(total):.2f} s  (target ≤ 2 s)")
-    print(f"  reset (case load + settle + first render): median {med(reset):.2f} s")
-    print(f"  proposer total per episode: median {med(prop):.2f} s")
-    print(f"  primitives total per episode (incl. settle, removal): median {med(prim):.2f} s")
+    print(f"  proposer, per episode: median {med(prop):.2f} s")
+    print(f"  primitives (incl. settle, removal), per episode: median {med(prim):.2f} s")
+    rest = [t - a - b for t, a, b in zip(total, prop, prim)]
+    print(f"  rest (reset + case load, observations), per episode: median {med(rest):.2f} s")
 
 
 if __name__ == "__main__":
