@@ -71,3 +71,14 @@ def test_catalogue_command_prints_both_splits():
     done = subprocess.run(CLI + ["catalogue"], capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 0
     assert "red mug" in done.stdout and "unseen" in done.stdout
+
+
+def test_fresh_random_scenes_mode(tmp_path):
+    out = tmp_path / "fresh"
+    cmd = CLI + ["--task", "pick", "--episodes", "2", "--seed", "5", "--num-objects", "4", "--policy", "random",
+                 "--camera-size", "48", "--out", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    recs = _records(out)
+    assert [r["seed"] for r in recs] == [5, 6] and all(r["objects_initial"] <= 4 for r in recs)
+    assert all(r["case_id"] == "random_seen" and r["policy"] == "random" for r in recs)

@@ -143,7 +143,11 @@ class ClutterPickEnv(BaseEnv):
     def _load_scene(self, options: dict):
         self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=0.0)
         self.table_scene.build()
-        scene: ClutterScene | None = options.get("scene")
+        scene = options.get("scene")
+        if isinstance(scene, dict):
+            scene = ClutterScene.from_dict(scene)
+        if scene is not None and not isinstance(scene, ClutterScene):
+            raise TypeError(f'options["scene"] must be a ClutterScene or its dict, got {type(scene).__name__}')
         self._rng = np.random.default_rng(int(self._episode_seed[0]))
         if scene is not None:
             if scene.object_set != self.object_set:
