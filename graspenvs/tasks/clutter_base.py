@@ -1,0 +1,345 @@
+"""The clutter-table base shared by the graspenvs tasks: robot, table, cameras, a settled pile.
+
+It owns what every task needs and no task logic: building catalogue objects as actors, dropping and
+settling a pile deterministically from the reset seed (or loading a stored :class:`ClutterScene`),
+removing objects, the 20 Hz control step the primitives stream joint targets through, contact
+queries, and the segmentation map. Tasks subclass it and fill in the episode hooks and ``step``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import sapien
+import torch
+from gymnasium.utils import seeding as gym_seeding
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.scene_builder.table import TableSceneBuilder
+from mani_skill.utils.structs import Actor
+
+from graspenvs.actors import build_object
+from graspenvs.motion import ArmPlanner
+from graspenvs.objects import load_catalogue
+from graspenvs.scene import ClutterScene
+
+# Robot joint configurations (7 arm joints + 2 fingers, radians / metres).
+# READY: ManiSkill's Panda "rest" keyframe, hand above the pile pointing down; seeds the IK.
+READY_QPOS = np.array([0.0, np.pi / 8, 0.0, -5 * np.pi / 8, 0.0, 3 * np.pi / 4, np.pi / 4, 0.04, 0.04])
+# PARK: arm folded back towards its base, out of the cameras' view and of falling objects.
+PARK_QPOS = np.array([0.0, -0.9, 0.0, -2.9, 0.0, 2.0, np.pi / 4, 0.04, 0.04])
+ROBOT_BASE_POSE = sapien.Pose(p=[-0.615, 0.0, 0.0])
+# Removed objects wait here as kinematic bodies, far outside the cameras' view (metres).
+PARKING_ORIGIN = np.array([0.0, 3.0, 0.5])
+
+
+def bounding_radius(spec) -> float:
+    """Radius (m) of the sphere around the object's bounding box (mesh origin = box centre)."""
+    return 0.5 * float(np.linalg.norm(spec.size))
+
+
+class ClutterTableEnv(BaseEnv):
+    """A Panda, a table, ``num_cameras`` RGB-D cameras and a pile of catalogue objects.
+
+    Not registered itself: see :class:`graspenvs.tasks.clutter_pick.ClutterPickEnv`.
+
+    Args:
+        num_objects: objects in a freshly sampled pile (a stored scene brings its own).
+        object_set: catalogue: ``"procedural"`` (offline, default) or ``"ycb"`` (local ManiSkill assets).
+        split: ``"seen"`` or ``"unseen"`` objects for fresh piles.
+        camera_width, camera_height: resolution of each camera, pixels.
+        num_cameras: 2 or 3 cameras looking at the pile (front, left, right).
+        **kwargs: ManiSkill ``BaseEnv`` arguments (``obs_mode``, ``render_mode``, ``sim_backend``,
+            ``render_backend`` ...); ``control_mode`` must stay ``"pd_joint_pos"``.
+    """
+
+    SUPPORTED_ROBOTS = ("panda",)
+    SUPPORTED_OBS_MODES = ("pointcloud",)
+    SUPPORTED_REWARD_MODES = ("sparse", "none")
+
+    pile_radius = 0.10          # m, drop disc around pile_center
+    # Top-down grasps are IK-feasible for x ≤ 0.15 (all y) and down to x = -0.30 with the base at
+    # x = -0.615 (bench: reach grid in the issue note), so the pile sits a little towards the robot.
+    pile_center = (-0.08, 0.0)
+    drop_batch = 3              # objects released together; then the pile settles
+    drop_clearance = 0.01       # m gap between an object's lowest point and the pile top at release
+    settle_lin_vel = 5e-3       # m/s: a pile is static when every object is below both limits
+    settle_ang_vel = 5e-2       # rad/s
+    settle_max_steps = 300      # physics steps (3 s at 100 Hz) before giving up on "static"
+    on_table_max_dist = 0.25    # m from the pile centre; objects that ended farther are re-dropped
+    redrop_rounds = 2           # re-drops of objects that rolled away, before they are removed
+
+    def __init__(self, *args, robot_uids: str = "panda", num_objects: int = 15, object_set: str = "procedural",
+                 split: str = "seen", camera_width: int = 128, camera_height: int = 128,
+                 num_cameras: int = 3, **kwargs):
+        if num_objects < 1:
+            raise ValueError(f"num_objects must be >= 1, got {num_objects}")
+        if num_cameras not in (2, 3):
+            raise ValueError(f"num_cameras must be 2 or 3, got {num_cameras}")
+        obs_mode = kwargs.get("obs_mode", "pointcloud")
+        if obs_mode not in self.SUPPORTED_OBS_MODES:
+            raise ValueError(f"obs_mode must be one of {self.SUPPORTED_OBS_MODES}, got {obs_mode!r}")
+        kwargs["obs_mode"] = obs_mode
+        # The primitives stream IK joint targets; the agent never sees controller ticks.
+        if kwargs.setdefault("control_mode", "pd_joint_pos") != "pd_joint_pos":
+            raise ValueError("graspenvs tasks execute primitives with control_mode='pd_joint_pos'")
+        kwargs.setdefault("reward_mode", "sparse")
+        if kwargs.get("num_envs", 1) != 1:  # see graspenvs.gym_env.make_vector_env
+            raise ValueError("graspenvs tasks run one scene per env on the CPU backend; use a vector "
+                             "env of processes for parallelism (graspenvs.gym_env.make_vector_env)")
+        self.catalogue = load_catalogue(object_set)
+        self.split_specs = self.catalogue.split(split)
+        if num_objects > len(self.split_specs):
+            raise ValueError(f"num_objects={num_objects} but split {split!r} of object set {object_set!r} "
+                             f"has only {len(self.split_specs)} objects")
+        self.object_set, self.split, self.num_objects = object_set, split, num_objects
+        self.camera_width, self.camera_height, self.num_cameras = camera_width, camera_height, num_cameras
+        self.objects: list[Actor] = []
+        self.specs: list = []
+        self.control_steps = 0  # 20 Hz control steps executed by primitives since construction
+        self._scene_options: ClutterScene | None = None
+        super().__init__(*args, robot_uids=robot_uids, reconfiguration_freq=1, **kwargs)
+
+    # ------------------------------------------------------------------ ManiSkill configuration
+    @property
+    def _default_sensor_configs(self):
+        cx, cy = self.pile_center
+        eyes = [[cx + 0.45, cy, 0.55], [cx - 0.05, cy + 0.5, 0.55], [cx - 0.05, cy - 0.5, 0.55]][: self.num_cameras]
+        target = [cx, cy, 0.03]
+        return [CameraConfig(f"cam{i}", sapien_utils.look_at(eye, target), self.camera_width,
+                             self.camera_height, fov=0.9, near=0.05, far=1.5) for i, eye in enumerate(eyes)]
+
+    @property
+    def _default_human_render_camera_configs(self):
+        cx, cy = self.pile_center
+        return CameraConfig("render_camera", sapien_utils.look_at([cx + 0.55, cy + 0.55, 0.5], [cx, cy, 0.05]),
+                            512, 512, fov=1.0, near=0.01, far=10)
+
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, ROBOT_BASE_POSE)
+
+    def _load_scene(self, options: dict):
+        self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=0.0)
+        self.table_scene.build()
+        scene = options.get("scene")
+        if isinstance(scene, dict):
+            scene = ClutterScene.from_dict(scene)
+        if scene is not None and not isinstance(scene, ClutterScene):
+            raise TypeError(f'options["scene"] must be a ClutterScene or its dict, got {type(scene).__name__}')
+        self._rng = np.random.default_rng(int(self._episode_seed[0]))
+        if scene is not None:
+            if scene.object_set != self.object_set:
+                raise ValueError(f"scene uses object set {scene.object_set!r}, env was made with {self.object_set!r}")
+            self.specs = [self.catalogue.get(i) for i in scene.object_ids]
+        else:
+            idx = self._rng.choice(len(self.split_specs), size=self.num_objects, replace=False)
+            self.specs = [self.split_specs[i] for i in sorted(idx)]
+        self._scene_options = scene
+        self.objects = [build_object(self.scene, spec, f"obj{i}_{spec.id}", self._parking_pose(i))
+                        for i, spec in enumerate(self.specs)]
+        self._seg_to_index = {int(o._objs[0].per_scene_id): i for i, o in enumerate(self.objects)}
+
+    def _after_reconfigure(self, options):
+        super()._after_reconfigure(options)
+        self.planner = ArmPlanner.for_agent(self.agent)
+        self.ready_qpos = torch.as_tensor(READY_QPOS, dtype=torch.float32)[None]
+        agent = self.agent
+        self._finger_entities = (agent.finger1_link._objs[0].entity, agent.finger2_link._objs[0].entity)
+        hand = next(link for link in agent.robot.get_links() if link.name == "panda_hand")
+        self._hand_entity = hand._objs[0].entity
+        self._object_entities = {o._objs[0]: i for i, o in enumerate(self.objects)}
+
+    # ------------------------------------------------------------------ episode life cycle
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """ManiSkill reset (rebuilds the scene from ``seed`` / ``options["scene"]``).
+
+        Also seeds gymnasium's ``np_random`` the way ``gym.Env.reset`` would; ManiSkill does not.
+        """
+        if seed is not None or self._np_random is None:
+            first = seed[0] if isinstance(seed, (list, tuple, np.ndarray)) else seed
+            self._np_random, self._np_random_seed = gym_seeding.np_random(None if first is None else int(first))
+        return super().reset(seed=seed, options=options)
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        self.table_scene.initialize(env_idx)
+        self._set_robot(PARK_QPOS)
+        for i in range(len(self.objects)):
+            self._set_kinematic(i, True)
+        self.removed: set[int] = set()
+        scene = self._scene_options
+        if scene is not None:
+            for i, pose in enumerate(scene.poses):
+                self._set_kinematic(i, False)
+                self.objects[i].set_pose(sapien.Pose(p=pose[:3], q=pose[3:]))
+            self.settle()
+            self._init_task_from_scene(scene)
+        else:
+            self._drop_pile()
+            self._remove_fallen()
+            self._init_task_random([i for i in range(len(self.objects)) if i not in self.removed])
+        self.objects_initial = len(self.objects) - len(self.removed)
+        self._set_robot(PARK_QPOS)
+
+    def _init_task_from_scene(self, scene: ClutterScene) -> None:
+        """Task hook: take the instruction / targets from a stored scene."""
+        raise NotImplementedError
+
+    def _init_task_random(self, on_table: list[int]) -> None:
+        """Task hook: sample the instruction / targets among the scene objects ``on_table``."""
+        raise NotImplementedError
+
+    def _drop_pile(self) -> None:
+        """Release the objects a few at a time from just above the pile, settling after each batch.
+
+        Objects that rolled out of the pile region are dropped again (up to ``redrop_rounds`` times);
+        any still outside afterwards are removed, so ``objects_initial`` may be below ``num_objects``.
+        """
+        order = [int(i) for i in self._rng.permutation(len(self.objects))]
+        for _ in range(1 + self.redrop_rounds):
+            for start in range(0, len(order), self.drop_batch):
+                self._drop_batch(order[start: start + self.drop_batch])
+            order = self._outside_pile()
+            if not order:
+                return
+
+    def _drop_batch(self, batch: list[int]) -> None:
+        from scipy.spatial.transform import Rotation
+
+        top = self._pile_top()
+        placed: list[tuple[np.ndarray, float, float]] = []  # (xy, radius, z) of this batch
+        for i in batch:
+            radius = bounding_radius(self.specs[i])
+            xy = self._sample_xy()
+            z = top + radius + self.drop_clearance
+            for xy_o, r_o, z_o in placed:  # stack above batch-mates it would overlap
+                if np.linalg.norm(xy - xy_o) < radius + r_o:
+                    z = max(z, z_o + r_o + radius + self.drop_clearance)
+            placed.append((xy, radius, z))
+            q_xyzw = Rotation.random(random_state=self._rng).as_quat()
+            self._set_kinematic(i, False)
+            self.objects[i].set_pose(sapien.Pose(p=[xy[0], xy[1], z], q=[q_xyzw[3], *q_xyzw[:3]]))
+            self.objects[i].set_linear_velocity(torch.zeros(1, 3))
+            self.objects[i].set_angular_velocity(torch.zeros(1, 3))
+        self.settle()
+
+    def _sample_xy(self) -> np.ndarray:
+        """A uniform point in the drop disc (radius ``pile_radius`` around ``pile_center``)."""
+        r = self.pile_radius * np.sqrt(self._rng.uniform())
+        a = self._rng.uniform(0, 2 * np.pi)
+        return np.asarray(self.pile_center) + r * np.array([np.cos(a), np.sin(a)])
+
+    def _outside_pile(self) -> list[int]:
+        """Objects on the table (not removed) that ended off the table or outside the pile region."""
+        c = np.asarray(self.pile_center)
+        out = []
+        for i, obj in enumerate(self.objects):
+            if i in self.removed:
+                continue
+            p = obj.pose.p[0].numpy()
+            if p[2] < -0.02 or np.linalg.norm(p[:2] - c) > self.on_table_max_dist:
+                out.append(i)
+        return out
+
+    def _pile_top(self) -> float:
+        """Highest point (m) of the objects already on the table, 0 for an empty table."""
+        tops = [0.0]
+        for i, obj in enumerate(self.objects):
+            if i in self.removed or self._is_parked(i):
+                continue
+            tops.append(float(obj.pose.p[0, 2]) + bounding_radius(self.specs[i]))
+        return max(tops)
+
+    def _remove_fallen(self) -> None:
+        for i in self._outside_pile():
+            self.remove_object(i)
+
+    # ------------------------------------------------------------------ physics helpers
+    def settle(self, max_steps: int | None = None) -> int:
+        """Step physics (robot holding its pose) until every object on the table is static.
+
+        Returns the number of physics steps taken.
+        """
+        max_steps = self.settle_max_steps if max_steps is None else max_steps
+        live = [o for i, o in enumerate(self.objects) if i not in self.removed and not self._is_parked(i)]
+        for step in range(1, max_steps + 1):
+            self.scene.step()
+            if step % 10 == 0 and all(
+                float(torch.linalg.norm(o.linear_velocity[0])) < self.settle_lin_vel
+                and float(torch.linalg.norm(o.angular_velocity[0])) < self.settle_ang_vel for o in live):
+                return step
+        return max_steps
+
+    def control_step(self, arm_qpos: torch.Tensor, gripper: float) -> None:
+        """One 20 Hz control step: joint targets for the 7 arm joints + a normalised gripper action."""
+        action = torch.cat([arm_qpos.reshape(-1).float(), torch.tensor([gripper], dtype=torch.float32)])
+        self._step_action(action[None])
+        self.control_steps += 1
+
+    def tcp_position(self) -> np.ndarray:
+        return self.agent.tcp.pose.p[0].numpy().astype(np.float64)
+
+    def finger_gap(self) -> float:
+        """Current finger opening (m)."""
+        return float(self.agent.robot.get_qpos()[0, 7:9].sum())
+
+    def object_heights(self) -> np.ndarray:
+        return np.array([float(o.pose.p[0, 2]) for o in self.objects])
+
+    def _contacts(self):
+        for c in self.scene.get_contacts():
+            f = sum(np.linalg.norm(pt.impulse) for pt in c.points) / self.scene.timestep
+            yield c.bodies[0].entity, c.bodies[1].entity, f
+
+    def palm_contact_force(self) -> float:
+        """Largest contact force (N) on the hand body (not the fingers) against a scene object."""
+        worst = 0.0
+        for a, b, f in self._contacts():
+            if self._hand_entity in (a, b) and (a in self._object_entities or b in self._object_entities):
+                worst = max(worst, f)
+        return worst
+
+    def objects_between_fingers(self, min_force: float = 0.5) -> list[int]:
+        """Scene object indices touched by both fingers with at least ``min_force`` N each."""
+        touched: list[dict[int, float]] = [{}, {}]
+        for a, b, f in self._contacts():
+            for k, finger in enumerate(self._finger_entities):
+                other = b if a is finger else a if b is finger else None
+                if other is not None and other in self._object_entities and f >= min_force:
+                    idx = self._object_entities[other]
+                    touched[k][idx] = touched[k].get(idx, 0.0) + f
+        return sorted(set(touched[0]) & set(touched[1]))
+
+    def _set_robot(self, qpos: np.ndarray) -> None:
+        q = torch.as_tensor(qpos, dtype=torch.float32)[None]
+        self.agent.robot.set_qpos(q)
+        self.agent.robot.set_qvel(torch.zeros_like(q))
+        self.agent.controller.reset()
+        self.agent.controller.controllers["arm"].set_drive_targets(q[:, :7])
+        self.agent.controller.controllers["gripper"].set_drive_targets(q[:, 7:9])
+
+    def _parking_pose(self, i: int) -> sapien.Pose:
+        return sapien.Pose(p=(PARKING_ORIGIN + [0.3 * i, 0.0, 0.0]).tolist())
+
+    def _set_kinematic(self, i: int, kinematic: bool) -> None:
+        for body in self.objects[i]._bodies:
+            body.kinematic = kinematic
+
+    def _is_parked(self, i: int) -> bool:
+        return bool(self.objects[i]._bodies[0].kinematic)
+
+    def remove_object(self, i: int) -> None:
+        """Take scene object ``i`` out of the scene (A² drops it outside the workspace)."""
+        self.objects[i].set_pose(self._parking_pose(i))
+        self._set_kinematic(i, True)
+        self.removed.add(i)
+
+    def segmentation_to_index(self, seg: np.ndarray) -> np.ndarray:
+        """Map ManiSkill per-scene segmentation ids to scene object indices (-1 elsewhere)."""
+        lut = np.full(int(max(self._seg_to_index, default=0)) + 2, -1, dtype=np.int64)
+        for sid, i in self._seg_to_index.items():
+            lut[sid] = i
+        seg = np.asarray(seg, dtype=np.int64)
+        out = np.full(seg.shape, -1, dtype=np.int64)
+        ok = (seg >= 0) & (seg < len(lut))
+        out[ok] = lut[seg[ok]]
+        return out
