@@ -59,7 +59,7 @@ class ClutterTableEnv(BaseEnv):
 
     pile_radius = 0.10          # m, drop disc around pile_center
     # Top-down grasps are IK-feasible for x ≤ 0.15 (all y) and down to x = -0.30 with the base at
-    # x = -0.615 (bench: reach grid in the issue note), so the pile sits a little towards the robot.
+    # x = -0.615 (bench/reach_grid.py), so the pile sits a little towards the robot.
     pile_center = (-0.08, 0.0)
     drop_batch = 3              # objects released together; then the pile settles
     drop_clearance = 0.01       # m gap between an object's lowest point and the pile top at release
