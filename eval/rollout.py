@@ -14,7 +14,6 @@ import numpy as np
 
 from eval.executor import Job
 from graspenvs.grasp_set import GraspSet
-from graspenvs.scene import ClutterScene
 
 
 @dataclass(frozen=True)
@@ -41,7 +40,7 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
                 proposer_name: str) -> dict[str, Any]:
     """Run one pick episode and return its record (see :mod:`eval.records`)."""
     t0 = time.perf_counter()
-    options = {"scene": ClutterScene.from_dict(spec.scene)} if spec.scene is not None else None
+    options = {"scene": spec.scene} if spec.scene is not None else None  # the env validates the dict
     obs, info = env.reset(seed=spec.seed, options=options)
     policy.reset(seed=spec.seed)
     rng = np.random.default_rng(spec.seed)
