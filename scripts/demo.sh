@@ -6,5 +6,6 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
 cd "$ROOT"
+rm -rf results/demo  # a fresh run each time (a results dir is only resumed with identical settings)
 exec .venv/bin/graspenvs-eval --task pick --split seen --policy oracle --proposer antipodal \
   --max-cases 3 --runs 2 --out results/demo "$@"
