@@ -43,8 +43,8 @@ PY
 backports_stanza() {
   # Print a deb822 stanza for bookworm-backports, derived from the machine's own bookworm source
   # (same URIs and keyring), so no mirror host name is written anywhere by hand.
-  local f
-  for f in /etc/apt/sources.list.d/*.sources; do
+  local f apt_dir="${APT_ETC:-/etc/apt}"
+  for f in "$apt_dir"/sources.list.d/*.sources; do
     [ -f "$f" ] || continue
     awk 'BEGIN{RS=""; FS="\n"}
       /Suites:[^\n]*bookworm([ \n]|$)/ && /URIs:/ && $0 !~ /security/ {
@@ -59,10 +59,10 @@ backports_stanza() {
         exit
       }' "$f"
   done | head -n 5
-  if [ -f /etc/apt/sources.list ]; then
+  if [ -f "$apt_dir/sources.list" ]; then
     awk '$1=="deb" && $3=="bookworm" && $0 !~ /security/ {
            print "Types: deb"; print "URIs: " $2; print "Suites: bookworm-backports"
-           printf "Components:"; for (i=4;i<=NF;i++) printf " %s", $i; print ""; exit }' /etc/apt/sources.list
+           printf "Components:"; for (i=4;i<=NF;i++) printf " %s", $i; print ""; exit }' "$apt_dir/sources.list"
   fi
 }
 
@@ -95,6 +95,9 @@ MSG
   apt-get update -qq
   apt-get install -y -qq -t bookworm-backports mesa-vulkan-drivers libvulkan1 >/dev/null
 }
+
+# Sourced with GRASPENVS_SETUP_LIB=1 (tests), only the functions above are defined.
+[ "${GRASPENVS_SETUP_LIB:-0}" = 1 ] && return 0
 
 install_python_env
 if ! vulkan_ok; then
