@@ -64,3 +64,17 @@ def test_vector_env_runs_one_simulator_per_process():
         assert list(info["attempts"]) == [1, 1] and reward.shape == (2,)
     finally:
         venv.close()
+
+
+def test_rgb_array_render_is_an_image_of_the_scene():
+    import gymnasium as gym
+
+    env = gym.make("graspenvs/ClutterPick-v0", num_objects=3, camera_width=32, camera_height=32,
+                   render_mode="rgb_array")
+    try:
+        env.reset(seed=0)
+        frame = env.render()
+        assert frame.shape == (512, 512, 3) and frame.dtype == np.uint8
+        assert frame.std() > 10  # a real picture (table, robot, objects), not a blank buffer
+    finally:
+        env.close()
