@@ -111,19 +111,8 @@ class GraspSet:
         """(K, 3) unit approach directions (TCP +z) in the world frame."""
         return self.rotations[:, :, 2]
 
-    def sorted(self) -> GraspSet:
-        """Copy sorted by descending score (stable, so ties keep proposer order)."""
-        return self[np.argsort(-self.scores, kind="stable")]
-
     def action(self, i: int) -> np.ndarray:
         """The env action for grasp ``i``: float32 [x, y, z, qw, qx, qy, qz, width]."""
         if not 0 <= i < len(self):
             raise IndexError(f"grasp index {i} out of range for a GraspSet of {len(self)} grasps")
         return np.concatenate([self.positions[i], self.quats_wxyz[i], [self.widths[i]]]).astype(np.float32)
-
-    def to_dict(self) -> dict:
-        return {k: getattr(self, k).tolist() for k in ("positions", "quats_wxyz", "widths", "scores", "object_ids")}
-
-    @classmethod
-    def from_dict(cls, d: dict) -> GraspSet:
-        return cls(**{k: np.asarray(d[k]) for k in ("positions", "quats_wxyz", "widths", "scores", "object_ids")})

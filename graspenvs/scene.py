@@ -7,7 +7,6 @@ one reproduces the scene without re-dropping, so cases are independent of physic
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -58,6 +57,3 @@ class ClutterScene:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ClutterScene:
         return cls(**d)
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict())
