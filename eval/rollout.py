@@ -49,10 +49,11 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
     objects_initial = int(info["objects_initial"])
     while True:
         t_prop = time.perf_counter()
+        valid = obs["valid"] > 0
         proposals = proposer.propose(
-            obs["points"][obs["valid"] > 0],
-            segmentation=obs["segmentation"][obs["valid"] > 0] if "segmentation" in obs else None,
-            rng=rng)
+            obs["points"][valid],
+            segmentation=obs["segmentation"][valid] if "segmentation" in obs else None,
+            rng=rng, colors=obs["rgb"][valid])
         propose_s = time.perf_counter() - t_prop
         proposals = within_action_space(proposals, env.action_space)
         if len(proposals) == 0:

@@ -153,7 +153,8 @@ class AntipodalProposer:
 
     # ------------------------------------------------------------------ public API
     def propose(self, points: np.ndarray, normals: np.ndarray | None = None,
-                segmentation: np.ndarray | None = None, rng: np.random.Generator | None = None) -> GraspSet:
+                segmentation: np.ndarray | None = None, rng: np.random.Generator | None = None,
+                colors: np.ndarray | None = None) -> GraspSet:
         """Up to ``num_grasps`` grasps for a world-frame cloud, sorted by score (descending).
 
         Args:
@@ -161,6 +162,8 @@ class AntipodalProposer:
             normals: optional (N, 3) outward normals; estimated by k-NN PCA when None.
             segmentation: optional (N,) int object id per point (``background_ids`` = not an object).
             rng: random generator for the seeds; default ``np.random.default_rng(self.seed)``.
+            colors: optional (N, 3) uint8 RGB per point; unused (geometry only), accepted so every proposer
+                shares one call signature.
 
         Returns:
             A :class:`GraspSet`; ``object_ids`` is the majority segmentation id of the object points between
