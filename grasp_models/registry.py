@@ -14,6 +14,13 @@ def _antipodal(**kwargs: Any):
 PROPOSERS = {"antipodal": _antipodal}
 
 
+def make_place_proposer(**kwargs: Any):
+    """The place-candidate proposer (privileged, A²-style); ``kwargs`` go to its constructor."""
+    from grasp_models.place_proposer import PlaceProposer
+
+    return PlaceProposer(**kwargs)
+
+
 def make_proposer(name: str, **kwargs: Any):
     """Build a grasp proposer by name (``antipodal``); ``kwargs`` go to its constructor."""
     if name not in PROPOSERS:

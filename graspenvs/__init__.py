@@ -1,6 +1,7 @@
 """graspenvs: tabletop-clutter pick / place / pick-n-place environments whose actions are grasps.
 
-``import graspenvs`` registers the gymnasium ids (``graspenvs/ClutterPick-v0``).
+``import graspenvs`` registers the gymnasium ids: ``graspenvs/ClutterPick-v0``, ``graspenvs/ClutterPlace-v0``,
+``graspenvs/ClutterPickPlace-v0``.
 """
 
 import gymnasium as gym
@@ -10,5 +11,11 @@ from graspenvs.grasp_set import GraspSet
 __all__ = ["GraspSet"]
 __version__ = "0.1.0"
 
-if "graspenvs/ClutterPick-v0" not in gym.registry:
-    gym.register("graspenvs/ClutterPick-v0", entry_point="graspenvs.gym_env:make_clutter_pick")
+ENV_IDS = {
+    "graspenvs/ClutterPick-v0": "graspenvs.gym_env:make_clutter_pick",
+    "graspenvs/ClutterPlace-v0": "graspenvs.gym_env:make_clutter_place",
+    "graspenvs/ClutterPickPlace-v0": "graspenvs.gym_env:make_clutter_pickplace",
+}
+for _id, _entry in ENV_IDS.items():
+    if _id not in gym.registry:
+        gym.register(_id, entry_point=_entry)

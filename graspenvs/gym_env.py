@@ -120,6 +120,20 @@ def make_clutter_pick(privileged: bool = True, **kwargs) -> gym.Env:
     return GraspEnvWrapper(ClutterPickEnv(**cpu_defaults(kwargs)), privileged=privileged)
 
 
+def make_clutter_place(privileged: bool = True, **kwargs) -> gym.Env:
+    """Entry point of ``graspenvs/ClutterPlace-v0`` (keyword arguments: see :class:`ClutterPlaceEnv`)."""
+    from graspenvs.tasks.clutter_place import ClutterPlaceEnv
+
+    return GraspEnvWrapper(ClutterPlaceEnv(**cpu_defaults(kwargs)), privileged=privileged)
+
+
+def make_clutter_pickplace(privileged: bool = True, **kwargs) -> gym.Env:
+    """Entry point of ``graspenvs/ClutterPickPlace-v0`` (keyword arguments: see :class:`ClutterPickPlaceEnv`)."""
+    from graspenvs.tasks.clutter_pickplace import ClutterPickPlaceEnv
+
+    return GraspEnvWrapper(ClutterPickPlaceEnv(**cpu_defaults(kwargs)), privileged=privileged)
+
+
 def make_vector_env(env_id: str = "graspenvs/ClutterPick-v0", num_envs: int = 2, **kwargs) -> gym.vector.VectorEnv:
     """``num_envs`` copies of ``env_id``, one simulator per worker process (forkserver start).
 

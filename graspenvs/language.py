@@ -154,3 +154,66 @@ def split_keywords(objects: Sequence[_Describable]) -> dict[str, set[str]]:
         for name, attr in TEMPLATE_ATTRIBUTE.items():
             out[attr].update(keyword_values(o, name))
     return out
+
+
+# ---------------------------------------------------------------- place instructions
+# A²'s place templates (uniform); {relation} comes from graspenvs.relations.RELATIONS[split].
+PLACE_TEMPLATES: dict[str, str] = {
+    "put_it": "put it {relation} the {reference}",
+    "place_this": "place this {relation} the {reference}",
+    "move_the_object": "move the object {relation} the {reference}",
+}
+
+
+@dataclass(frozen=True)
+class PlaceInstruction:
+    """A place instruction.
+
+    Attributes:
+        text: e.g. ``"put it in the white bowl"``.
+        template: key of :data:`PLACE_TEMPLATES`.
+        relation: the relation word (``"in"``, ``"next to"`` ...).
+        region: ``"in"`` or ``"out"`` (see :mod:`graspenvs.relations`).
+        reference_label: the reference object's label.
+        reference_indices: indices (into the candidate objects given) of **every** object with that label.
+    """
+
+    text: str
+    template: str
+    relation: str
+    region: str
+    reference_label: str
+    reference_indices: tuple[int, ...]
+
+
+def make_place_instruction(rng: np.random.Generator, scene_objects: Sequence[_Describable], split: str,
+                           in_region_ok: Sequence[bool] | None = None) -> PlaceInstruction:
+    """Sample an A² place instruction: region (in / out, equally likely), relation word of ``split``,
+    reference object, template — drawn in this order with ``rng``.
+
+    Args:
+        scene_objects: candidate reference objects; indices in the result refer to this sequence.
+        split: ``"seen"`` or ``"unseen"`` relation vocabulary.
+        in_region_ok: per object, whether something can rest on/in it (a ball cannot carry anything);
+            in-region relations only pick such objects. Default: all can.
+
+    Raises:
+        ValueError: empty scene or unknown split.
+    """
+    from graspenvs.relations import IN_REGION, OUT_REGION, RELATIONS
+
+    if split not in RELATIONS:
+        raise ValueError(f"unknown split {split!r}; expected one of {sorted(RELATIONS)}")
+    if len(scene_objects) == 0:
+        raise ValueError("cannot make a place instruction for an empty scene")
+    ok = [True] * len(scene_objects) if in_region_ok is None else [bool(x) for x in in_region_ok]
+    region = IN_REGION if rng.uniform() < 0.5 and any(ok) else OUT_REGION
+    words = sorted(w for w, r in RELATIONS[split].items() if r == region)
+    relation = words[int(rng.integers(len(words)))]
+    pool = [i for i in range(len(scene_objects)) if ok[i] or region == OUT_REGION]
+    ref = pool[int(rng.integers(len(pool)))]
+    label = scene_objects[ref].label
+    template = list(PLACE_TEMPLATES)[int(rng.integers(len(PLACE_TEMPLATES)))]
+    text = PLACE_TEMPLATES[template].format(relation=relation, reference=label)
+    refs = tuple(i for i, o in enumerate(scene_objects) if o.label == label)
+    return PlaceInstruction(text, template, relation, region, label, refs)

@@ -27,6 +27,10 @@ class ClutterScene:
         seed: the seed the scene was generated from (None if hand-made).
         case_id: benchmark case name, if this scene is a case.
         meta: free-form extras (instruction template, keyword, catalogue version ...).
+        held_index: place task: the scene object the robot starts holding (its pose in ``poses`` is
+            informational; the env grasps it again by the scripted grasp).
+        relation: place / pick-n-place: the relation word of the place instruction.
+        reference_indices: place / pick-n-place: every scene object with the reference's label.
     """
 
     object_ids: list[str]
@@ -38,6 +42,9 @@ class ClutterScene:
     seed: int | None = None
     case_id: str | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    held_index: int | None = None
+    relation: str | None = None
+    reference_indices: list[int] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         poses = np.asarray(self.poses, dtype=np.float64)
@@ -50,6 +57,17 @@ class ClutterScene:
             raise ValueError(f"target indices {bad} out of range for {len(self.object_ids)} objects")
         if not self.target_indices:
             raise ValueError("a scene needs at least one acceptable target")
+        bad = [i for i in self.reference_indices if not 0 <= i < len(self.object_ids)]
+        if bad:
+            raise ValueError(f"reference indices {bad} out of range for {len(self.object_ids)} objects")
+        if self.held_index is not None and not 0 <= self.held_index < len(self.object_ids):
+            raise ValueError(f"held index {self.held_index} out of range for {len(self.object_ids)} objects")
+        if self.relation is not None:
+            from graspenvs.relations import relation_region
+
+            relation_region(self.relation)  # ValueError for an unknown relation
+            if not self.reference_indices:
+                raise ValueError(f"relation {self.relation!r} needs at least one reference index")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

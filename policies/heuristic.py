@@ -112,7 +112,14 @@ POLICIES = {"random": RandomPolicy, "top_score": TopScorePolicy, "oracle": Oracl
 
 
 def make_policy(name: str, seed: int | None = None):
-    """Build a policy by name (``random``, ``top_score``, ``oracle``)."""
+    """Build a policy by name (``random``, ``top_score``, ``oracle``) for every task: a
+    :class:`policies.place.PhasePolicy` whose grasp half acts in grasp phases and place half in place phases."""
+    from policies.place import PLACE_POLICIES, PhasePolicy
+
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; choose one of {sorted(POLICIES)}")
-    return POLICIES[name](seed) if name == "random" else POLICIES[name]()
+
+    def build(table):
+        return table[name](seed) if name == "random" else table[name]()
+
+    return PhasePolicy(build(POLICIES), build(PLACE_POLICIES))

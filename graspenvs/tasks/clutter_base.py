@@ -61,6 +61,8 @@ class ClutterTableEnv(BaseEnv):
     # Top-down grasps are IK-feasible for x ≤ 0.15 (all y) and down to x = -0.30 with the base at
     # x = -0.615 (bench/reach_grid.py), so the pile sits a little towards the robot.
     pile_center = (-0.08, 0.0)
+    view_center = (-0.08, 0.0)  # where the cameras look (x, y), m
+    view_distance = 1.0         # camera distance scale (1 = the pick layout's cameras)
     drop_batch = 3              # objects released together; then the pile settles
     drop_clearance = 0.01       # m gap between an object's lowest point and the pile top at release
     settle_lin_vel = 5e-3       # m/s: a pile is static when every object is below both limits
@@ -103,15 +105,17 @@ class ClutterTableEnv(BaseEnv):
     # ------------------------------------------------------------------ ManiSkill configuration
     @property
     def _default_sensor_configs(self):
-        cx, cy = self.pile_center
-        eyes = [[cx + 0.45, cy, 0.55], [cx - 0.05, cy + 0.5, 0.55], [cx - 0.05, cy - 0.5, 0.55]][: self.num_cameras]
+        cx, cy = self.view_center
+        d = self.view_distance
+        eyes = [[cx + 0.45 * d, cy, 0.55 * d], [cx - 0.05, cy + 0.5 * d, 0.55 * d],
+                [cx - 0.05, cy - 0.5 * d, 0.55 * d]][: self.num_cameras]
         target = [cx, cy, 0.03]
         return [CameraConfig(f"cam{i}", sapien_utils.look_at(eye, target), self.camera_width,
                              self.camera_height, fov=0.9, near=0.05, far=1.5) for i, eye in enumerate(eyes)]
 
     @property
     def _default_human_render_camera_configs(self):
-        cx, cy = self.pile_center
+        cx, cy = self.view_center
         return CameraConfig("render_camera", sapien_utils.look_at([cx + 0.55, cy + 0.55, 0.5], [cx, cy, 0.05]),
                             512, 512, fov=1.0, near=0.01, far=10)
 
@@ -132,8 +136,7 @@ class ClutterTableEnv(BaseEnv):
                 raise ValueError(f"scene uses object set {scene.object_set!r}, env was made with {self.object_set!r}")
             self.specs = [self.catalogue.get(i) for i in scene.object_ids]
         else:
-            idx = self._rng.choice(len(self.split_specs), size=self.num_objects, replace=False)
-            self.specs = [self.split_specs[i] for i in sorted(idx)]
+            self.specs = self._sample_specs()
         self._scene_options = scene
         self.objects = [build_object(self.scene, spec, f"obj{i}_{spec.id}", self._parking_pose(i))
                         for i, spec in enumerate(self.specs)]
@@ -148,6 +151,11 @@ class ClutterTableEnv(BaseEnv):
         hand = next(link for link in agent.robot.get_links() if link.name == "panda_hand")
         self._hand_entity = hand._objs[0].entity
         self._object_entities = {o._objs[0]: i for i, o in enumerate(self.objects)}
+
+    def _sample_specs(self) -> list:
+        """The catalogue objects of a fresh scene (scene object index = list index)."""
+        idx = self._rng.choice(len(self.split_specs), size=self.num_objects, replace=False)
+        return [self.split_specs[i] for i in sorted(idx)]
 
     # ------------------------------------------------------------------ episode life cycle
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -166,19 +174,35 @@ class ClutterTableEnv(BaseEnv):
         for i in range(len(self.objects)):
             self._set_kinematic(i, True)
         self.removed: set[int] = set()
+        self.held: int | None = None  # scene object index held in the hand (place tasks)
         scene = self._scene_options
+        self._prepare_episode(scene)
         if scene is not None:
             for i, pose in enumerate(scene.poses):
+                if i == self.held:
+                    continue
                 self._set_kinematic(i, False)
                 self.objects[i].set_pose(sapien.Pose(p=pose[:3], q=pose[3:]))
             self.settle()
             self._init_task_from_scene(scene)
         else:
-            self._drop_pile()
+            self._layout([i for i in range(len(self.objects)) if i != self.held])
             self._remove_fallen()
-            self._init_task_random([i for i in range(len(self.objects)) if i not in self.removed])
-        self.objects_initial = len(self.objects) - len(self.removed)
-        self._set_robot(PARK_QPOS)
+            self._init_task_random(self.on_table())
+        self.objects_initial = len(self.on_table())
+        if self.held is None:
+            self._set_robot(PARK_QPOS)
+
+    def on_table(self) -> list[int]:
+        """Scene object indices on the table: neither removed nor held."""
+        return [i for i in range(len(self.objects)) if i not in self.removed and i != self.held]
+
+    def _prepare_episode(self, scene: ClutterScene | None) -> None:
+        """Task hook, before the objects are laid out (e.g. grasp the object a place task starts with)."""
+
+    def _layout(self, indices: list[int]) -> None:
+        """Task hook: put the objects ``indices`` on the table (default: one settled pile)."""
+        self._drop_pile(indices)
 
     def _init_task_from_scene(self, scene: ClutterScene) -> None:
         """Task hook: take the instruction / targets from a stored scene."""
@@ -188,28 +212,64 @@ class ClutterTableEnv(BaseEnv):
         """Task hook: sample the instruction / targets among the scene objects ``on_table``."""
         raise NotImplementedError
 
-    def _drop_pile(self) -> None:
-        """Release the objects a few at a time from just above the pile, settling after each batch.
+    def _drop_pile(self, indices: list[int], center=None) -> None:
+        """Release the objects ``indices`` a few at a time just above a pile at ``center`` (default
+        ``pile_center``), settling after each batch.
 
         Objects that rolled out of the pile region are dropped again (up to ``redrop_rounds`` times);
         any still outside afterwards are removed, so ``objects_initial`` may be below ``num_objects``.
         """
-        order = [int(i) for i in self._rng.permutation(len(self.objects))]
+        center = np.asarray(self.pile_center if center is None else center, dtype=np.float64)
+        order = [int(indices[i]) for i in self._rng.permutation(len(indices))]
         for _ in range(1 + self.redrop_rounds):
             for start in range(0, len(order), self.drop_batch):
-                self._drop_batch(order[start: start + self.drop_batch])
-            order = self._outside_pile()
+                self._drop_batch(order[start: start + self.drop_batch], center)
+            order = [i for i in self._outside_pile() if i in indices]
             if not order:
                 return
 
-    def _drop_batch(self, batch: list[int]) -> None:
+    def _scatter(self, indices: list[int], center, radius: float, gap: float = 0.02) -> None:
+        """Lay the objects ``indices`` out apart from each other in a disc (A²'s place scenes).
+
+        Each object gets a random xy whose bounding circle keeps ``gap`` metres from the others
+        (rejection sampling; after 50 tries it goes on the best spot found) and a random yaw, and is
+        released from just above the table in its upright (catalogue) orientation; then all settle.
+        """
+        center = np.asarray(center, dtype=np.float64)
+        placed: list[tuple[np.ndarray, float]] = []
+        for i in [int(indices[k]) for k in self._rng.permutation(len(indices))]:
+            spec = self.specs[i]
+            r = 0.5 * float(np.hypot(spec.size[0], spec.size[1]))
+            best, best_clear = None, -np.inf
+            for _ in range(50):
+                xy = center + radius * np.sqrt(self._rng.uniform()) * self._unit(self._rng.uniform(0, 2 * np.pi))
+                clear = min((np.linalg.norm(xy - p) - r - rp for p, rp in placed), default=np.inf)
+                if clear > best_clear:
+                    best, best_clear = xy, clear
+                if clear >= gap:
+                    break
+            placed.append((best, r))
+            yaw = self._rng.uniform(-np.pi, np.pi)
+            self._set_kinematic(i, False)
+            self.objects[i].set_pose(sapien.Pose(p=[best[0], best[1], 0.5 * spec.size[2] + self.drop_clearance],
+                                                 q=[np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]))
+            self.objects[i].set_linear_velocity(torch.zeros(1, 3))
+            self.objects[i].set_angular_velocity(torch.zeros(1, 3))
+        self.settle()
+
+    @staticmethod
+    def _unit(angle: float) -> np.ndarray:
+        return np.array([np.cos(angle), np.sin(angle)])
+
+    def _drop_batch(self, batch: list[int], center: np.ndarray) -> None:
         from scipy.spatial.transform import Rotation
 
         top = self._pile_top()
         placed: list[tuple[np.ndarray, float, float]] = []  # (xy, radius, z) of this batch
         for i in batch:
             radius = bounding_radius(self.specs[i])
-            xy = self._sample_xy()
+            xy = center + self.pile_radius * np.sqrt(self._rng.uniform()) * self._unit(
+                self._rng.uniform(0, 2 * np.pi))
             z = top + radius + self.drop_clearance
             for xy_o, r_o, z_o in placed:  # stack above batch-mates it would overlap
                 if np.linalg.norm(xy - xy_o) < radius + r_o:
@@ -222,20 +282,12 @@ class ClutterTableEnv(BaseEnv):
             self.objects[i].set_angular_velocity(torch.zeros(1, 3))
         self.settle()
 
-    def _sample_xy(self) -> np.ndarray:
-        """A uniform point in the drop disc (radius ``pile_radius`` around ``pile_center``)."""
-        r = self.pile_radius * np.sqrt(self._rng.uniform())
-        a = self._rng.uniform(0, 2 * np.pi)
-        return np.asarray(self.pile_center) + r * np.array([np.cos(a), np.sin(a)])
-
     def _outside_pile(self) -> list[int]:
-        """Objects on the table (not removed) that ended off the table or outside the pile region."""
-        c = np.asarray(self.pile_center)
+        """Objects on the table that ended off the table or outside the region around ``view_center``."""
+        c = np.asarray(self.view_center)
         out = []
-        for i, obj in enumerate(self.objects):
-            if i in self.removed:
-                continue
-            p = obj.pose.p[0].numpy()
+        for i in self.on_table():
+            p = self.objects[i].pose.p[0].numpy()
             if p[2] < -0.02 or np.linalg.norm(p[:2] - c) > self.on_table_max_dist:
                 out.append(i)
         return out
@@ -243,10 +295,9 @@ class ClutterTableEnv(BaseEnv):
     def _pile_top(self) -> float:
         """Highest point (m) of the objects already on the table, 0 for an empty table."""
         tops = [0.0]
-        for i, obj in enumerate(self.objects):
-            if i in self.removed or self._is_parked(i):
-                continue
-            tops.append(float(obj.pose.p[0, 2]) + bounding_radius(self.specs[i]))
+        for i in self.on_table():
+            if not self._is_parked(i):
+                tops.append(float(self.objects[i].pose.p[0, 2]) + bounding_radius(self.specs[i]))
         return max(tops)
 
     def _remove_fallen(self) -> None:
@@ -272,7 +323,16 @@ class ClutterTableEnv(BaseEnv):
     def control_step(self, arm_qpos: torch.Tensor, gripper: float) -> None:
         """One 20 Hz control step: joint targets for the 7 arm joints + a normalised gripper action."""
         action = torch.cat([arm_qpos.reshape(-1).float(), torch.tensor([gripper], dtype=torch.float32)])
-        self._step_action(action[None])
+        # BaseEnv._step_action without its action-space checks, which do not exist yet while the
+        # constructor's first reset runs (a place task grasps its object during reset).
+        self.agent.set_action(action[None])
+        self._before_control_step()
+        for _ in range(self._sim_steps_per_control):
+            self.agent.before_simulation_step()
+            self._before_simulation_step()
+            self.scene.step()
+            self._after_simulation_step()
+        self._after_control_step()
         self.control_steps += 1
 
     def tcp_position(self) -> np.ndarray:
@@ -289,6 +349,40 @@ class ClutterTableEnv(BaseEnv):
         for c in self.scene.get_contacts():
             f = sum(np.linalg.norm(pt.impulse) for pt in c.points) / self.scene.timestep
             yield c.bodies[0].entity, c.bodies[1].entity, f
+
+    def contacts_of(self, i: int, min_force: float = 0.05) -> dict[str, float]:
+        """Contact forces (N) on scene object ``i``, summed per partner.
+
+        Partners: ``"table"``, ``"ground"``, ``"finger"`` (either Panda finger), ``"robot"`` (any other
+        robot link) and ``"obj<j>"`` for scene object ``j``. Resting contacts count (their impulse
+        carries the weight), so this is meaningful on a settled scene.
+        """
+        me = self.objects[i]._objs[0]
+        table, ground = self.table_scene.table._objs[0], self.table_scene.ground._objs[0]
+        robot = {link._objs[0].entity for link in self.agent.robot.get_links()}
+        out: dict[str, float] = {}
+        for a, b, f in self._contacts():
+            other = b if a is me else a if b is me else None
+            if other is None or f < min_force:
+                continue
+            if other is table:
+                key = "table"
+            elif other is ground:
+                key = "ground"
+            elif other in self._finger_entities:
+                key = "finger"
+            elif other in robot:
+                key = "robot"
+            elif other in self._object_entities:
+                key = f"obj{self._object_entities[other]}"
+            else:
+                continue
+            out[key] = out.get(key, 0.0) + f
+        return out
+
+    def object_vertices(self, i: int) -> np.ndarray:
+        """World-frame vertices (M, 3), m, of scene object ``i``'s collision shapes."""
+        return np.asarray(self.objects[i].get_first_collision_mesh(to_world_frame=True).vertices)
 
     def palm_contact_force(self) -> float:
         """Largest contact force (N) on the hand body (not the fingers) against a scene object."""

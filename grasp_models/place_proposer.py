@@ -1,0 +1,122 @@
+"""Place candidates from the fused point cloud and the (privileged) segmentation, as in A².
+
+For every object footprint on the table: ``per_object_in`` candidates inside it (its centre and
+points part-way towards its rim; for on / in / to) and ``per_object_near`` in the free ring around it
+(for near / next to ...), plus ``free_spots`` free table spots. A candidate is a pose for the **held
+object** (:class:`graspenvs.place_set.PlaceSet`): centre xy, z = the height of the surface under it
+read from the cloud, yaw 0 (the object keeps its heading in the hand). Deterministic given the rng.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from grasp_models.pointcloud import validate_points
+from graspenvs.place_set import KIND_FREE, KIND_IN, KIND_NEAR, PlaceSet
+
+OBJECT_MIN_Z = 0.005        # m: object points below this are table-level noise
+SURFACE_RADIUS = 0.015      # m: the surface height at a spot = highest object point this close (xy)
+FREE_MIN_HEIGHT = 0.01      # m: a spot is free when no object point within the held radius is higher
+HELD_RADIUS_RANGE = (0.02, 0.08)  # m: clip of the held object's radius estimated from its points
+DEFAULT_HELD_RADIUS = 0.04  # m: when the held object is not visible
+NEAR_GAP_RANGE = (0.01, 0.05)  # m of free table between the held object's rim and the reference's
+
+
+class PlaceProposer:
+    """Privileged place candidates (needs the segmentation, like A²'s).
+
+    Args:
+        per_object_in / per_object_near: candidates per object inside its footprint / in its ring.
+        free_spots: free table candidates without a reference.
+        region_low, region_high: (x, y) bounds (m, world) of the table region candidates may use
+            (default: where the Panda's top-down IK reaches, see bench/reach_grid.py).
+        seed: default rng seed when ``propose`` gets none.
+    """
+
+    def __init__(self, per_object_in: int = 3, per_object_near: int = 3, free_spots: int = 6,
+                 region_low: tuple[float, float] = (-0.30, -0.35), region_high: tuple[float, float] = (0.15, 0.35),
+                 seed: int = 0):
+        self.per_object_in, self.per_object_near, self.free_spots = per_object_in, per_object_near, free_spots
+        self.region_low, self.region_high = np.asarray(region_low, float), np.asarray(region_high, float)
+        self.seed = seed
+
+    def propose(self, points: np.ndarray, normals: np.ndarray | None = None,
+                segmentation: np.ndarray | None = None, rng: np.random.Generator | None = None,
+                colors: np.ndarray | None = None, held_index: int = -1) -> PlaceSet:
+        """Place candidates for the scene in ``points`` (N, 3 world, m) with ``segmentation`` (N,).
+
+        ``held_index`` is the scene index of the object in the hand (its points are ignored and give
+        its radius). ``normals`` and ``colors`` are unused (the shared proposer signature).
+
+        Raises:
+            ValueError: no segmentation, shapes that do not match, NaN/inf points.
+        """
+        pts = validate_points(points)
+        if segmentation is None:
+            raise ValueError("the place proposer is privileged: it needs the segmentation (privileged=True)")
+        seg = np.asarray(segmentation).reshape(-1)
+        if seg.shape[0] != len(pts):
+            raise ValueError(f"segmentation has {seg.shape[0]} entries but points has {len(pts)}")
+        rng = np.random.default_rng(self.seed) if rng is None else rng
+        held_pts = pts[seg == held_index] if held_index >= 0 else pts[:0]
+        if len(held_pts):
+            r_held = float(np.max(np.linalg.norm(held_pts[:, :2] - held_pts[:, :2].mean(axis=0), axis=1)))
+            r_held = float(np.clip(r_held, *HELD_RADIUS_RANGE))
+        else:
+            r_held = DEFAULT_HELD_RADIUS
+        is_obj = (seg >= 0) & (seg != held_index) & (pts[:, 2] > OBJECT_MIN_Z)
+        obstacles = pts[is_obj]
+        tree = cKDTree(obstacles[:, :2]) if len(obstacles) else None
+
+        def height_at(xy: np.ndarray, radius: float) -> float:
+            if tree is None:
+                return 0.0
+            idx = tree.query_ball_point(xy, radius)
+            return float(obstacles[idx, 2].max()) if idx else 0.0
+
+        def inside_region(xy: np.ndarray) -> bool:
+            return bool(np.all(xy >= self.region_low) and np.all(xy <= self.region_high))
+
+        out_p, out_s, out_o, out_k = [], [], [], []
+        for j in np.unique(seg[is_obj]):
+            obj_xy = pts[is_obj & (seg == j)][:, :2]
+            c = 0.5 * (obj_xy.min(axis=0) + obj_xy.max(axis=0))
+            extent = max(float(np.max(np.linalg.norm(obj_xy - c, axis=1))), 1e-3)
+            spots = [c] + [c + 0.4 * (obj_xy[k] - c)
+                           for k in rng.choice(len(obj_xy), size=self.per_object_in - 1, replace=True)]
+            for xy in spots[: self.per_object_in]:
+                out_p.append([xy[0], xy[1], height_at(xy, SURFACE_RADIUS)])
+                out_s.append(1.0 - float(np.linalg.norm(xy - c)) / extent)
+                out_o.append(int(j))
+                out_k.append(KIND_IN)
+            found = 0
+            for angle in rng.uniform(0, 2 * np.pi, size=8 * self.per_object_near):
+                d = np.array([np.cos(angle), np.sin(angle)])
+                reach = float(np.max((obj_xy - c) @ d))  # footprint extent along d
+                xy = c + (reach + r_held + rng.uniform(*NEAR_GAP_RANGE)) * d
+                if not inside_region(xy) or height_at(xy, r_held + 0.005) > FREE_MIN_HEIGHT:
+                    continue
+                out_p.append([xy[0], xy[1], 0.0])
+                out_s.append(0.5)
+                out_o.append(int(j))
+                out_k.append(KIND_NEAR)
+                found += 1
+                if found == self.per_object_near:
+                    break
+        found = 0
+        for _ in range(20 * self.free_spots):
+            if found == self.free_spots:
+                break
+            xy = rng.uniform(self.region_low, self.region_high)
+            if height_at(xy, r_held + 0.005) > FREE_MIN_HEIGHT:
+                continue
+            out_p.append([xy[0], xy[1], 0.0])
+            out_s.append(0.1)
+            out_o.append(-1)
+            out_k.append(KIND_FREE)
+            found += 1
+        if not out_p:
+            return PlaceSet.empty()
+        return PlaceSet.from_yaws(np.asarray(out_p), np.zeros(len(out_p)), np.asarray(out_s),
+                                  np.asarray(out_o, dtype=np.int64), out_k)

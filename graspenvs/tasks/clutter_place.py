@@ -1,0 +1,150 @@
+"""ClutterPlace: put the object in the hand on / in / near a reference object, executed in physics.
+
+**Task Description:** A Panda holds an object (grasped during reset by a scripted top-down grasp
+and verified held) above a table with ``num_objects`` (default 8, as in A²) other objects standing
+apart. An A² place instruction ("put it in the white bowl", "place this next to the red mug") names
+a relation and a reference. The single ``step`` executes one whole place primitive
+(:mod:`graspenvs.place_primitive`): carry, lower until contact, open, retreat; then the scene
+settles and the relation is judged on the settled poses (:mod:`graspenvs.relations`). A² judges
+its place decision on a height map without executing it.
+
+**Randomizations:** the held object (among the split's objects that :func:`can_hold` accepts), the
+scene objects, their positions (apart from each other in a disc of ``scatter_radius`` around
+``view_center``) and yaws, the relation word (of the split's vocabulary), the reference and the
+template — all from the reset seed. A stored :class:`ClutterScene` replaces the sampling.
+
+**Success Conditions:** after settling, the relation holds against some object with the
+reference's label, and the placed object did not fall off the table.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from graspenvs.scene import ClutterScene
+from graspenvs.tasks.clutter_base import ClutterTableEnv
+from graspenvs.tasks.placing import PlacingMixin, can_hold
+
+
+class ClutterPlaceEnv(PlacingMixin, ClutterTableEnv):
+    """ManiSkill task behind ``graspenvs/ClutterPlace-v0`` (use :func:`gymnasium.make`).
+
+    =================  ===========================================================================
+    Action             ``[x, y, z, qw, qx, qy, qz, _]``: where the **held object** should rest —
+                       its centre in xy, z = height of the surface under it (0 = table), world
+                       frame, metres; quaternion **wxyz**, a yaw about world +z; the 8th number is
+                       ignored (it keeps the action space of the grasp tasks).
+    One step           one place primitive, then the scene settles (no rendering in between).
+    Observation        as ClutterPick (fused point cloud, rgb, privileged segmentation — the held
+                       object has index ``info["held_index"]`` —, qpos, TCP pose, instruction).
+    Reward             1.0 if the relation holds after the place, else 0.0.
+    Termination        after the one place.
+    Info               :meth:`task_info`.
+    =================  ===========================================================================
+
+    Constructor arguments: ``num_objects`` (objects on the table, default 8) and the rest of
+    :class:`~graspenvs.tasks.clutter_base.ClutterTableEnv`. Scene object index ``num_objects`` is
+    the held object.
+
+    Version history: v0 — first release.
+    """
+
+    scatter_radius = 0.15   # m: the objects stand in this disc around view_center
+    on_table_max_dist = 0.30
+
+    def __init__(self, *args, num_objects: int = 8, **kwargs):
+        super().__init__(*args, num_objects=num_objects, **kwargs)
+
+    def _sample_specs(self) -> list:
+        holdable = [k for k, s in enumerate(self.split_specs) if can_hold(s)]
+        held = holdable[int(self._rng.integers(len(holdable)))]
+        rest = [k for k in range(len(self.split_specs)) if k != held]
+        idx = sorted(int(rest[j]) for j in self._rng.choice(len(rest), size=self.num_objects, replace=False))
+        return [self.split_specs[k] for k in idx] + [self.split_specs[held]]
+
+    def _prepare_episode(self, scene: ClutterScene | None) -> None:
+        self._reset_place()
+        self.attempts = 0
+        self.last_place_s = 0.0
+        held = len(self.specs) - 1 if scene is None else scene.held_index
+        if held is None:
+            raise ValueError("a place scene needs held_index (the object the robot starts holding)")
+        self._grasp_to_hold(held)
+
+    def _layout(self, indices: list[int]) -> None:
+        self._scatter(indices, self.view_center, self.scatter_radius)
+
+    def _init_task_from_scene(self, scene: ClutterScene) -> None:
+        self._set_place_task_from_scene(scene, scene.instruction)
+        self.instruction_text = scene.instruction
+        self.instruction_meta = dict(scene.meta)
+
+    def _init_task_random(self, on_table: list[int]) -> None:
+        self._sample_place_task(on_table)
+        self.instruction_text = self.place_instruction_text
+        self.instruction_meta = dict(self.place_meta)
+
+    def step(self, action):
+        """Execute the place; returns ManiSkill-style batched (obs, reward, terminated, truncated, info)."""
+        if self.attempts >= 1:
+            raise RuntimeError("a place episode has one step: call reset()")
+        self._do_place(action)
+        self.attempts = 1
+        obs = self.get_obs()
+        ok = self.place_succeeded()
+        return obs, torch.tensor([float(ok)]), torch.tensor([True]), torch.tensor([False]), self.task_info()
+
+    def task_info(self) -> dict[str, Any]:
+        """Plain-Python info: ``success``, ``attempts`` (place steps: 0 before, 1 after = A²'s planning
+        steps of a place episode), ``phase`` ("place" / "done"), the place fields of
+        :meth:`PlacingMixin.place_fields` (relation, relation_region, reference_label,
+        reference_indices, held_index, placed_object, place_failure_reason ("" / unreachable /
+        dropped / relation), place_time_s, released_in_contact, verdict: the measurements behind it),
+        ``instruction``, ``termination`` ("" / success / place_failed), ``object_ids``; and, for the
+        shared evaluation code, ``grasp_attempts`` = 0, ``lifted_object`` = -1, ``failure_reason``,
+        ``attempt_time_s``, ``objects_initial``, ``objects_removed`` = 0, ``target_indices`` = [held].
+        """
+        done = self.attempts >= 1
+        ok = self.place_succeeded()
+        fields = self.place_fields()
+        held = len(self.specs) - 1 if self._scene_options is None else self._scene_options.held_index
+        return {
+            "success": bool(ok),
+            "attempts": int(self.attempts),
+            "grasp_attempts": 0,
+            "phase": "done" if done else "place",
+            **fields,
+            "lifted_object": -1,
+            "lifted_is_target": False,
+            "failure_reason": fields["place_failure_reason"],
+            "attempt_time_s": fields["place_time_s"],
+            "objects_initial": int(self.objects_initial),
+            "objects_removed": 0,
+            "target_indices": [int(held)],
+            "object_ids": [s.id for s in self.specs],
+            "instruction": self.instruction_text,
+            "termination": ("success" if ok else "place_failed") if done else "",
+        }
+
+    pick_info = task_info  # the name the gymnasium wrapper's reset uses for every task
+
+    def evaluate(self) -> dict:
+        return {"success": torch.tensor([self.place_succeeded() if hasattr(self, "verdict") else False])}
+
+    def compute_sparse_reward(self, obs, action, info):
+        return info["success"].float()
+
+    def _get_obs_extra(self, info: dict):
+        return {"tcp_pose": self.agent.tcp.pose.raw_pose}
+
+    def current_scene(self, case_id: str | None = None) -> ClutterScene:
+        """The scene as it is now (settled poses, the held object's pose in the hand), e.g. for a case."""
+        poses = [self.objects[i].pose.raw_pose[0].tolist() for i in range(len(self.objects))]
+        return ClutterScene(object_ids=[s.id for s in self.specs], poses=poses, instruction=self.instruction_text,
+                            target_indices=[self.held], object_set=self.object_set, split=self.split,
+                            seed=int(self._episode_seed[0]), case_id=case_id, meta=dict(self.instruction_meta),
+                            held_index=self.held, relation=self.relation,
+                            reference_indices=list(self.reference_indices))
+
