@@ -3,9 +3,12 @@
 Examples::
 
     graspenvs-eval --task pick --split seen --policy oracle --proposer antipodal --runs 15 --out results/pick_seen
+    graspenvs-eval --task place --split unseen --policy random --out results/place_unseen_random
+    graspenvs-eval --task pickplace --split seen --policy oracle --out results/pickplace_seen
     graspenvs-eval --task pick --episodes 20 --seed 7 --policy random --out results/random_scenes
+    graspenvs-eval table results/*                   # A² Table-4 layout from result dirs
     graspenvs-eval catalogue --split unseen          # print the object catalogue
-    graspenvs-eval make-cases --task pick             # regenerate the committed benchmark cases
+    graspenvs-eval make-cases --task place            # regenerate the committed benchmark cases
 
 Results stream to ``OUT/episodes.jsonl`` (one line per finished episode); ``OUT/summary.json`` is
 recomputed from those records at the end. Re-running with the same ``--out`` resumes.
@@ -30,7 +33,8 @@ from eval.rollout import EpisodeSpec, run_job
 from eval.table import print_results
 from graspenvs.objects import load_catalogue
 
-TASK_ENV_IDS = {"pick": "graspenvs/ClutterPick-v0"}
+TASK_ENV_IDS = {"pick": "graspenvs/ClutterPick-v0", "place": "graspenvs/ClutterPlace-v0",
+                "pickplace": "graspenvs/ClutterPickPlace-v0"}
 BENCHMARK_SEED = 1234  # A²'s seed; run r of a case uses seed BENCHMARK_SEED + r
 
 
@@ -60,7 +64,7 @@ def run_eval(args) -> dict[str, Any]:
     out = Path(args.out)
     log = EpisodeLog(out)
     env_kwargs = {"split": args.split, "camera_width": args.camera_size, "camera_height": args.camera_size}
-    if args.episodes is not None:
+    if args.episodes is not None and args.num_objects is not None:
         env_kwargs["num_objects"] = args.num_objects
     cfg = {"env_id": TASK_ENV_IDS[args.task], "env_kwargs": env_kwargs, "policy": args.policy,
            "proposer": args.proposer}
@@ -94,6 +98,44 @@ def run_eval(args) -> dict[str, Any]:
     return summary
 
 
+def load_result_summary(path: str | Path) -> dict[str, Any]:
+    """A result dir's summary, recomputed from its episode records (the summary file may be stale or absent)."""
+    out = Path(path)
+    if not (out / "episodes.jsonl").exists():
+        raise FileNotFoundError(f"{out} is not a result dir (no episodes.jsonl); run graspenvs-eval --out {out} first")
+    log = EpisodeLog(out)
+    records = log.load()
+    if not records:
+        raise ValueError(f"{out} has no finished episodes yet")
+    summary = summarise(records)
+    summary.update({k: records[0].get(k) for k in ("task", "split", "policy", "proposer")})
+    return summary
+
+
+def table_cli(argv: list[str]) -> int:
+    from rich.console import Console
+
+    from eval.table import table4
+
+    ap = argparse.ArgumentParser(prog="graspenvs-eval table",
+                                 description="Print the A² Table-4 layout (task × policy/proposer, seen / unseen) "
+                                             "from result directories.")
+    ap.add_argument("dirs", nargs="+", help="result directories written by graspenvs-eval --out")
+    ap.add_argument("--ci", action="store_true", help="add 95%% Wilson intervals to the success rates")
+    a = ap.parse_args(argv)
+    try:
+        summaries = [load_result_summary(d) for d in a.dirs]
+        table = table4(summaries, with_ci=a.ci)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"graspenvs-eval table: {e}", file=sys.stderr)
+        return 2
+    console = Console()
+    if not console.is_terminal:
+        console = Console(width=max(console.width, 120))
+    console.print(table)
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="graspenvs-eval", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -105,7 +147,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-cases", type=int, default=None, help="evaluate only the first N cases")
     p.add_argument("--episodes", type=int, default=None,
                    help="instead of the benchmark cases, run N fresh random scenes")
-    p.add_argument("--num-objects", type=int, default=15, help="objects per fresh random scene")
+    p.add_argument("--num-objects", type=int, default=None,
+                   help="objects per fresh random scene (default: the task's, 15 / place 8 / pick-n-place 15+8)")
     p.add_argument("--seed", type=int, default=BENCHMARK_SEED)
     p.add_argument("--camera-size", type=int, default=128, help="camera width = height (pixels)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (one simulator each)")
@@ -124,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
         a = ap.parse_args(argv[1:])
         print(catalogue_table(load_catalogue(a.object_set), split=a.split))
         return 0
+    if argv and argv[0] == "table":
+        return table_cli(argv[1:])
     if argv and argv[0] == "make-cases":
         from graspenvs.cases import make_cases_cli
 

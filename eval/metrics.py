@@ -18,10 +18,11 @@ Companion metrics (not reported by A²):
 
 * ``success_ci95``: 95% Wilson score interval on the pooled successes / episodes (A² publishes no
   confidence intervals).
-* ``grasp_success_rate``: per-attempt grasp success = sum(grasp_successes) / sum(attempts), where a
-  grasp success is an attempt that lifted any object (target or not).
+* ``grasp_success_rate``: per-attempt grasp success = sum(grasp_successes) / sum(grasp_attempts),
+  where a grasp success is an attempt that lifted any object (target or not); ``grasp_attempts``
+  defaults to ``attempts`` and is 0 in place episodes (then the rate is ``None``).
 * ``declutter_rate``: sum(objects_removed) / sum(objects_initial), the VGN / GraspClutter6D
-  convention (pooled over episodes).
+  convention (pooled over episodes); ``None`` for place episodes (no grasps).
 * ``wall_time_s`` (sum over episodes) and ``wall_time_per_episode_s`` (mean).
 * ``termination_counts``: how many episodes ended for each termination reason.
 """
@@ -74,6 +75,7 @@ def _pooled(records: Sequence[dict]) -> dict[str, Any]:
     successes = sum(1 for r in records if r["success"])
     attempts = [int(r["attempts"]) for r in records]
     attempts_success = [int(r["attempts"]) for r in records if r["success"]]
+    grasp_attempts = sum(int(r.get("grasp_attempts", r["attempts"])) for r in records)  # 0 in place episodes
     wall = float(sum(float(r.get("wall_time_s", 0.0)) for r in records))
     lo, hi = wilson_interval(successes, n)
     terminations = Counter(str(r.get("termination", "unknown")) for r in records)
@@ -84,11 +86,11 @@ def _pooled(records: Sequence[dict]) -> dict[str, Any]:
         "episodes": n,
         "planning_steps_success": _mean(attempts_success),
         "planning_steps_all": _mean(attempts),
-        "grasp_success_rate": _ratio(sum(int(r.get("grasp_successes", 0)) for r in records), sum(attempts)),
+        "grasp_success_rate": _ratio(sum(int(r.get("grasp_successes", 0)) for r in records), grasp_attempts),
         "declutter_rate": _ratio(
             sum(int(r.get("objects_removed", 0)) for r in records),
             sum(int(r.get("objects_initial", 0)) for r in records),
-        ),
+        ) if grasp_attempts else None,
         "wall_time_s": wall,
         "wall_time_per_episode_s": _ratio(wall, n),
         "termination_counts": dict(sorted(terminations.items())),

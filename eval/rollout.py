@@ -36,9 +36,20 @@ def within_action_space(proposals: GraspSet, space: gym.spaces.Box) -> GraspSet:
     return proposals if inside.all() else proposals[np.flatnonzero(inside)]
 
 
+def _in_region(points: np.ndarray, region) -> np.ndarray:
+    """Mask of points inside an (x_min, y_min, x_max, y_max) region (m, world)."""
+    x0, y0, x1, y1 = region
+    return (points[:, 0] >= x0) & (points[:, 0] <= x1) & (points[:, 1] >= y0) & (points[:, 1] <= y1)
+
+
 def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: str,
-                proposer_name: str) -> dict[str, Any]:
-    """Run one pick episode and return its record (see :mod:`eval.records`)."""
+                proposer_name: str, place_proposer=None) -> dict[str, Any]:
+    """Run one episode of any task and return its record (see :mod:`eval.records`).
+
+    ``info["phase"]`` (absent in ClutterPick = "grasp") picks the proposer: ``proposer`` for grasps
+    (given only the points inside ``info["grasp_region"]`` when the task states one) and
+    ``place_proposer`` for places (also given ``held_index``).
+    """
     t0 = time.perf_counter()
     options = {"scene": spec.scene} if spec.scene is not None else None  # the env validates the dict
     obs, info = env.reset(seed=spec.seed, options=options)
@@ -49,11 +60,21 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
     objects_initial = int(info["objects_initial"])
     while True:
         t_prop = time.perf_counter()
+        phase = info.get("phase", "grasp")
         valid = obs["valid"] > 0
-        proposals = proposer.propose(
+        extra: dict[str, Any] = {}
+        if phase == "place":
+            if place_proposer is None:
+                raise ValueError("this task has a place phase: run_episode needs a place_proposer")
+            active, extra["held_index"] = place_proposer, int(info["held_index"])
+        else:
+            active = proposer
+            if info.get("grasp_region") is not None:
+                valid &= _in_region(obs["points"], info["grasp_region"])
+        proposals = active.propose(
             obs["points"][valid],
             segmentation=obs["segmentation"][valid] if "segmentation" in obs else None,
-            rng=rng, colors=obs["rgb"][valid])
+            rng=rng, colors=obs["rgb"][valid], **extra)
         propose_s = time.perf_counter() - t_prop
         proposals = within_action_space(proposals, env.action_space)
         if len(proposals) == 0:
@@ -62,13 +83,14 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
         choice = policy.act(obs, proposals, info)
         obs, _, terminated, truncated, info = env.step(proposals.action(choice))
         attempt_log.append({
+            "phase": phase,
             "attempt": info["attempts"],
             "num_proposals": len(proposals),
             "chosen": int(choice),
             "chosen_object": int(proposals.object_ids[choice]),
             "lifted_object": info["lifted_object"],
             "lifted_is_target": info["lifted_is_target"],
-            "failure_reason": info["failure_reason"],
+            "failure_reason": info["failure_reason"] if phase == "grasp" else info["place_failure_reason"],
             "propose_s": round(propose_s, 4),
             "primitive_s": round(info["attempt_time_s"], 4),
         })
@@ -86,12 +108,17 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
         "proposer": proposer_name,
         "success": bool(info["success"]),
         "attempts": int(info["attempts"]),
-        "grasp_successes": sum(1 for a in attempt_log if a["lifted_object"] >= 0),
+        "grasp_attempts": int(info.get("grasp_attempts", info["attempts"])),
+        "grasp_successes": sum(1 for a in attempt_log if a["phase"] == "grasp" and a["lifted_object"] >= 0),
         "objects_initial": objects_initial,
         "objects_removed": int(info["objects_removed"]),
         "termination": termination,
         "wall_time_s": round(time.perf_counter() - t0, 3),
         "instruction": info["instruction"],
+        "relation": info.get("relation"),
+        "picked": info.get("picked"),
+        "place_failure_reason": info.get("place_failure_reason"),
+        "verdict": info.get("verdict"),
         "attempt_log": attempt_log,
     }
 
@@ -105,19 +132,20 @@ def _components(cfg: dict[str, Any]):
     key = repr(sorted(cfg.items()))
     if _CACHE.get("key") != key:
         import graspenvs  # noqa: F401  (registers the env ids)
-        from grasp_models.registry import make_proposer
+        from grasp_models.registry import make_place_proposer, make_proposer
         from policies import make_policy
 
         if "env" in _CACHE:
             _CACHE["env"].close()
         env = gym.make(cfg["env_id"], **cfg["env_kwargs"])
         _CACHE.update(key=key, env=env, proposer=make_proposer(cfg["proposer"]),
-                      policy=make_policy(cfg["policy"]))
-    return _CACHE["env"], _CACHE["proposer"], _CACHE["policy"]
+                      place_proposer=make_place_proposer(), policy=make_policy(cfg["policy"]))
+    return _CACHE["env"], _CACHE["proposer"], _CACHE["policy"], _CACHE["place_proposer"]
 
 
 def run_job(job: Job) -> dict[str, Any]:
     """Executor entry point: ``job.payload`` = {"cfg": {...}, "spec": EpisodeSpec fields}."""
     cfg = job.payload["cfg"]
-    env, proposer, policy = _components(cfg)
-    return run_episode(env, proposer, policy, EpisodeSpec(**job.payload["spec"]), cfg["policy"], cfg["proposer"])
+    env, proposer, policy, place_proposer = _components(cfg)
+    return run_episode(env, proposer, policy, EpisodeSpec(**job.payload["spec"]), cfg["policy"], cfg["proposer"],
+                       place_proposer=place_proposer)

@@ -78,3 +78,43 @@ def print_results(summary: Mapping[str, Any], title: str, console: Console | Non
         style="dim",
         soft_wrap=True,
     )
+
+
+TASK_ORDER = ("pick", "place", "pickplace")
+TASK_NAMES = {"pick": "pick", "place": "place", "pickplace": "pick-n-place"}
+
+
+def table4_cell(summary: Mapping[str, Any] | None, with_ci: bool = False) -> str:
+    """A² Table-4 cell: ``"success% / planning steps"`` (place: success only; steps over successes)."""
+    if summary is None:
+        return ""
+    rate = summary.get("success_rate")
+    text = fmt_rate_ci(rate, summary.get("success_ci95", (0.0, 1.0))) if with_ci else _pct(rate)
+    if summary.get("task") != "place":
+        text += f" / {_num(summary.get('planning_steps_success'))}"
+    return text
+
+
+def table4(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> Table:
+    """The A² Table-4 layout from result summaries: rows task × policy / proposer, columns seen / unseen.
+
+    Raises:
+        ValueError: two summaries for the same task / policy / proposer / split (ambiguous cell).
+    """
+    cells: dict[tuple[str, str, str], dict[str, Mapping[str, Any]]] = {}
+    for s in summaries:
+        row = (str(s.get("task")), str(s.get("policy")), str(s.get("proposer")))
+        split = str(s.get("split"))
+        if split in cells.setdefault(row, {}):
+            raise ValueError(f"two result dirs for {row} / {split}; pass one per cell")
+        cells[row][split] = s
+    table = Table(title="A² Table 4 layout: success / planning steps (mean over successful episodes)",
+                  box=box.SIMPLE_HEAVY)
+    for name in ("task", "policy", "proposer", "seen", "unseen"):
+        table.add_column(name, justify="left" if name in ("task", "policy", "proposer") else "right", no_wrap=True)
+    order = {t: k for k, t in enumerate(TASK_ORDER)}
+    for (task, policy, proposer) in sorted(cells, key=lambda r: (order.get(r[0], 99), r[1], r[2])):
+        c = cells[(task, policy, proposer)]
+        table.add_row(TASK_NAMES.get(task, task), policy, proposer,
+                      table4_cell(c.get("seen"), with_ci), table4_cell(c.get("unseen"), with_ci))
+    return table

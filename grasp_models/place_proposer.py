@@ -35,7 +35,7 @@ class PlaceProposer:
     """
 
     def __init__(self, per_object_in: int = 3, per_object_near: int = 3, free_spots: int = 6,
-                 region_low: tuple[float, float] = (-0.30, -0.35), region_high: tuple[float, float] = (0.15, 0.35),
+                 region_low: tuple[float, float] = (-0.30, -0.38), region_high: tuple[float, float] = (0.15, 0.38),
                  seed: int = 0):
         self.per_object_in, self.per_object_near, self.free_spots = per_object_in, per_object_near, free_spots
         self.region_low, self.region_high = np.asarray(region_low, float), np.asarray(region_high, float)

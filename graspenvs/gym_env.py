@@ -100,7 +100,7 @@ class GraspEnvWrapper(gym.Wrapper):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, _ = self.env.reset(seed=seed, options=options)
-        return self._convert(obs), self.env.unwrapped.pick_info()
+        return self._convert(obs), self.env.unwrapped.task_info()
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(np.asarray(action))

@@ -25,7 +25,12 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from graspenvs.grasp_primitive import (
-    CONVERGED, MAX_CONVERGE_STEPS, MOVE_STEPS, QUAT_NORM_TOLERANCE, WORKSPACE_HIGH, WORKSPACE_LOW,
+    CONVERGED,
+    MAX_CONVERGE_STEPS,
+    MOVE_STEPS,
+    QUAT_NORM_TOLERANCE,
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
 )
 from graspenvs.motion import gripper_action, straight_line
 

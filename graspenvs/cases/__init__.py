@@ -14,10 +14,17 @@ from pathlib import Path
 from graspenvs.scene import ClutterScene
 
 CASES_DIR = Path(__file__).resolve().parent
-# A² sizes: pick 10 seen / 5 unseen cases; 15 objects in seen pick scenes, 10 in unseen.
-CASE_COUNTS = {("pick", "seen"): 10, ("pick", "unseen"): 5}
-OBJECTS_PER_SCENE = {("pick", "seen"): 15, ("pick", "unseen"): 10}
-CASE_SEED_BASE = {("pick", "seen"): 100_000, ("pick", "unseen"): 200_000}
+# A² sizes: pick 10 seen / 5 unseen cases (15 objects; unseen 10), place 20 / 10 (8 objects + the
+# held one), pick-n-place 8 / 4 (15 in the grasp zone + 8 in the place zone; unseen 10 + 8, since the
+# unseen split has 18 objects).
+CASE_COUNTS = {("pick", "seen"): 10, ("pick", "unseen"): 5, ("place", "seen"): 20, ("place", "unseen"): 10,
+               ("pickplace", "seen"): 8, ("pickplace", "unseen"): 4}
+OBJECTS_PER_SCENE = {("pick", "seen"): 15, ("pick", "unseen"): 10, ("place", "seen"): 8, ("place", "unseen"): 8,
+                     ("pickplace", "seen"): 15, ("pickplace", "unseen"): 10}
+CASE_SEED_BASE = {("pick", "seen"): 100_000, ("pick", "unseen"): 200_000, ("place", "seen"): 300_000,
+                  ("place", "unseen"): 400_000, ("pickplace", "seen"): 500_000, ("pickplace", "unseen"): 600_000}
+ENV_IDS = {"pick": "graspenvs/ClutterPick-v0", "place": "graspenvs/ClutterPlace-v0",
+           "pickplace": "graspenvs/ClutterPickPlace-v0"}
 
 
 def case_file(task: str, split: str) -> Path:
@@ -42,7 +49,7 @@ def make_cases(task: str, split: str) -> list[ClutterScene]:
 
     import graspenvs  # noqa: F401
 
-    env = gym.make("graspenvs/ClutterPick-v0", split=split, num_objects=OBJECTS_PER_SCENE[(task, split)])
+    env = gym.make(ENV_IDS[task], split=split, num_objects=OBJECTS_PER_SCENE[(task, split)])
     cases = []
     for i in tqdm(range(CASE_COUNTS[(task, split)]), desc=f"cases {task}/{split}"):
         env.reset(seed=CASE_SEED_BASE[(task, split)] + i)

@@ -232,26 +232,30 @@ class ClutterTableEnv(BaseEnv):
         """Lay the objects ``indices`` out apart from each other in a disc (A²'s place scenes).
 
         Each object gets a random xy whose bounding circle keeps ``gap`` metres from the others
-        (rejection sampling; after 50 tries it goes on the best spot found) and a random yaw, and is
-        released from just above the table in its upright (catalogue) orientation; then all settle.
+        (rejection sampling) and a random yaw, and is released from just above the table in its
+        upright (catalogue) orientation; then all settle. When 50 tries find no free spot, it goes on
+        the best one found, released above the objects it would overlap (overlapping bodies would be
+        pushed apart violently by the solver and fly off).
         """
         center = np.asarray(center, dtype=np.float64)
-        placed: list[tuple[np.ndarray, float]] = []
+        placed: list[tuple[np.ndarray, float, float]] = []  # (xy, radius, top z)
         for i in [int(indices[k]) for k in self._rng.permutation(len(indices))]:
             spec = self.specs[i]
             r = 0.5 * float(np.hypot(spec.size[0], spec.size[1]))
             best, best_clear = None, -np.inf
             for _ in range(50):
                 xy = center + radius * np.sqrt(self._rng.uniform()) * self._unit(self._rng.uniform(0, 2 * np.pi))
-                clear = min((np.linalg.norm(xy - p) - r - rp for p, rp in placed), default=np.inf)
+                clear = min((np.linalg.norm(xy - p) - r - rp for p, rp, _ in placed), default=np.inf)
                 if clear > best_clear:
                     best, best_clear = xy, clear
                 if clear >= gap:
                     break
-            placed.append((best, r))
+            base = max((top for p, rp, top in placed if np.linalg.norm(best - p) < r + rp), default=0.0)
+            z = base + 0.5 * spec.size[2] + self.drop_clearance
+            placed.append((best, r, z + 0.5 * spec.size[2]))
             yaw = self._rng.uniform(-np.pi, np.pi)
             self._set_kinematic(i, False)
-            self.objects[i].set_pose(sapien.Pose(p=[best[0], best[1], 0.5 * spec.size[2] + self.drop_clearance],
+            self.objects[i].set_pose(sapien.Pose(p=[best[0], best[1], z],
                                                  q=[np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]))
             self.objects[i].set_linear_velocity(torch.zeros(1, 3))
             self.objects[i].set_angular_velocity(torch.zeros(1, 3))

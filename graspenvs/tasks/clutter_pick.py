@@ -80,24 +80,38 @@ class ClutterPickEnv(ClutterTableEnv):
             raise RuntimeError("the episode is over (success, attempt budget or no target left): call reset()")
         if isinstance(action, torch.Tensor):
             action = action.detach().cpu().numpy()
-        grasp = parse_grasp_action(action)
-        t0 = time.perf_counter()
-        outcome = execute_grasp(self, grasp)
-        self.attempts += 1
-        if outcome.lifted >= 0:
-            self.remove_object(outcome.lifted)
-            self.lifted_history.append(outcome.lifted)
-            self.success = outcome.lifted in self.target_indices
-        self._set_robot(PARK_QPOS)
-        self.settle()
-        self._remove_fallen()
-        self.last_outcome = GraspOutcome(outcome.lifted, outcome.failure_reason, time.perf_counter() - t0)
+        self._grasp_step(action)
         obs = self.get_obs()
         info = self.pick_info()
         reward = torch.tensor([1.0 if self.success else 0.0])
         terminated = torch.tensor([self.success or not self.targets_remaining()])
         truncated = torch.tensor([bool(not terminated[0] and self.attempts >= self.max_attempts)])
         return obs, reward, terminated, truncated, info
+
+    def _grasp_step(self, action) -> None:
+        """One grasp attempt; a lifted object leaves the scene (:meth:`_on_lifted`)."""
+        grasp = parse_grasp_action(action)
+        t0 = time.perf_counter()
+        outcome = execute_grasp(self, grasp)
+        self.attempts += 1
+        keep_arm = False
+        if outcome.lifted >= 0:
+            self.lifted_history.append(outcome.lifted)
+            keep_arm = self._on_lifted(outcome.lifted)
+        if not keep_arm:
+            self._set_robot(PARK_QPOS)
+        self.settle()
+        self._remove_fallen()
+        self.last_outcome = GraspOutcome(outcome.lifted, outcome.failure_reason, time.perf_counter() - t0)
+
+    def _on_lifted(self, i: int) -> bool:
+        """Object ``i`` was lifted: remove it (A²), mark success if a target. True = keep the arm where it is."""
+        self.remove_object(i)
+        self.success = i in self.target_indices
+        return False
+
+    def task_info(self) -> dict[str, Any]:
+        return self.pick_info()
 
     def targets_remaining(self) -> list[int]:
         return [i for i in self.target_indices if i not in self.removed]

@@ -128,8 +128,6 @@ class ClutterPlaceEnv(PlacingMixin, ClutterTableEnv):
             "termination": ("success" if ok else "place_failed") if done else "",
         }
 
-    pick_info = task_info  # the name the gymnasium wrapper's reset uses for every task
-
     def evaluate(self) -> dict:
         return {"success": torch.tensor([self.place_succeeded() if hasattr(self, "verdict") else False])}
 

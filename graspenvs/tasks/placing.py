@@ -24,6 +24,8 @@ from graspenvs.tasks.clutter_base import PARK_QPOS
 # Objects that roll (PhysX has no rolling friction, platform-notes): never held for a place task and
 # never asked to carry another object.
 ROLLING_GEOMETRIES = ("ellipsoid", "hull_spheres")
+# A hollow tapered shell (the party hat, 20 g) slides up out of a top-down pinch: never held.
+HOLD_EXCLUDED_GEOMETRIES = ROLLING_GEOMETRIES + ("frustum",)
 HELD_MAX_WIDTH = 0.075       # m: narrower horizontal extent the open Panda hand (0.08) closes across
 HELD_MAX_LENGTH = 0.13       # m: longer horizontal extent (longer objects swing into neighbours)
 HELD_MAX_ASPECT = 1.35       # height / narrower extent: taller objects topple when set down
@@ -36,7 +38,7 @@ HOLD_TCP_OFFSET = (-0.22, 0.0, 0.30)  # m from view_center (z absolute): where t
 def can_hold(spec) -> bool:
     """Whether a catalogue object is one a place episode may start holding (upright, top-down grasp)."""
     w, length = sorted(spec.size[:2])
-    return (spec.geometry.get("kind") not in ROLLING_GEOMETRIES and w <= HELD_MAX_WIDTH
+    return (spec.geometry.get("kind") not in HOLD_EXCLUDED_GEOMETRIES and w <= HELD_MAX_WIDTH
             and length <= HELD_MAX_LENGTH and spec.size[2] <= HELD_MAX_ASPECT * w)
 
 
@@ -134,7 +136,9 @@ class PlacingMixin:
                                           time.perf_counter() - t0)
 
     def place_succeeded(self) -> bool:
-        return self.verdict is not None and self.verdict.holds
+        """The relation holds on the settled scene and the object was set down, not dropped on the way."""
+        return (self.verdict is not None and self.verdict.holds and self.place_outcome is not None
+                and self.place_outcome.failure_reason == "")
 
     def place_fields(self) -> dict[str, Any]:
         """The place part of ``info`` (see the task classes for the whole contract)."""

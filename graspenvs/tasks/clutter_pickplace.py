@@ -1,0 +1,168 @@
+"""ClutterPickPlace: pick the instructed object out of a pile, then place it relative to another.
+
+**Task Description:** two zones on the table, as in A²: a grasp zone with a settled pile of
+``num_objects`` objects (default 15) and a place zone with ``place_objects`` (default 8) standing
+apart. The instruction joins a pick and a place instruction ("give me the red mug and put it next
+to the white bowl"). While no target is held, each ``step`` is one grasp attempt exactly as in
+ClutterPick (≤ ``max_attempts`` = 8; a lifted wrong object is removed). When a target is lifted it
+stays in the hand and the next ``step`` is the place (:mod:`graspenvs.place_primitive`), judged on
+the settled scene like ClutterPlace.
+
+**Randomizations:** the objects of both zones (disjoint, from the split), the pile drop, the place
+zone layout, both instructions — all from the reset seed; or a stored :class:`ClutterScene`.
+
+**Success Conditions:** an acceptable target was grasped AND the place relation holds after
+settling. Planning steps = grasp attempts (the place is not counted), per A².
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from graspenvs.language import make_pick_instruction
+from graspenvs.scene import ClutterScene
+from graspenvs.tasks.clutter_pick import ClutterPickEnv
+from graspenvs.tasks.placing import PlacingMixin
+
+
+class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
+    """ManiSkill task behind ``graspenvs/ClutterPickPlace-v0`` (use :func:`gymnasium.make`).
+
+    =================  ===========================================================================
+    Action             grasp phase: a grasp pose as in ClutterPick; place phase: a place pose for
+                       the held object as in ClutterPlace (both ``Box(8)``); ``info["phase"]``
+                       says which the next step is.
+    One step           one grasp primitive, or the one place primitive.
+    Observation        as ClutterPick (cameras see both zones).
+    Reward             1.0 on the step that completes a successful place, else 0.0.
+    Termination        after the place; or no acceptable target left before one was grasped.
+    Truncation         ``max_attempts`` (8) grasp attempts without grasping a target.
+    Info               :meth:`task_info`.
+    =================  ===========================================================================
+
+    Scene object indices ``0 .. n_grasp_zone - 1`` are the grasp zone, the rest the place zone.
+
+    Version history: v0 — first release.
+    """
+
+    grasp_zone_center = (-0.08, -0.15)
+    place_zone_center = (-0.08, 0.18)
+    place_zone_radius = 0.12
+    zone_max_dist = 0.17       # m: objects farther from their zone's centre are re-dropped / removed
+    # (x_min, y_min, x_max, y_max), m: the grasp zone as the task states it (info["grasp_region"]);
+    # grasp proposers are given only the points inside it, the place zone lies beyond y_max.
+    grasp_region = (-0.40, -0.40, 0.25, 0.02)
+    view_center = (-0.08, 0.02)
+    view_distance = 1.25
+
+    def __init__(self, *args, num_objects: int = 15, place_objects: int = 8, **kwargs):
+        if place_objects < 1:
+            raise ValueError(f"place_objects must be >= 1, got {place_objects}")
+        self.place_objects = place_objects
+        super().__init__(*args, num_objects=num_objects, **kwargs)
+        if num_objects + place_objects > len(self.split_specs):
+            raise ValueError(f"{num_objects} + {place_objects} objects but split {self.split!r} has only "
+                             f"{len(self.split_specs)}")
+
+    def _sample_specs(self) -> list:
+        n = min(self.num_objects + self.place_objects, len(self.split_specs))
+        idx = self._rng.choice(len(self.split_specs), size=n, replace=False)
+        grasp, place = sorted(idx[: self.num_objects]), sorted(idx[self.num_objects:])
+        return [self.split_specs[i] for i in grasp] + [self.split_specs[i] for i in place]
+
+    def _prepare_episode(self, scene: ClutterScene | None) -> None:
+        self._reset_place()
+        self.picked = self.placed = False
+        self.n_grasp_zone = self.num_objects if scene is None else int(scene.meta["grasp_zone_objects"])
+
+    def _layout(self, indices: list[int]) -> None:
+        self._scatter([i for i in indices if i >= self.n_grasp_zone], self.place_zone_center, self.place_zone_radius)
+        self._drop_pile([i for i in indices if i < self.n_grasp_zone], self.grasp_zone_center)
+
+    def _outside_pile(self) -> list[int]:
+        out = []
+        for i in self.on_table():
+            c = np.asarray(self.grasp_zone_center if i < self.n_grasp_zone else self.place_zone_center)
+            p = self.objects[i].pose.p[0].numpy()
+            if p[2] < -0.02 or np.linalg.norm(p[:2] - c) > self.zone_max_dist:
+                out.append(i)
+        return out
+
+    def _init_task_from_scene(self, scene: ClutterScene) -> None:
+        super()._init_task_from_scene(scene)
+        self.pick_instruction_text = scene.meta["pick_instruction"]
+        self._set_place_task_from_scene(scene, scene.meta["place_instruction"])
+
+    def _init_task_random(self, on_table: list[int]) -> None:
+        grasp = [i for i in on_table if i < self.n_grasp_zone]
+        self._reset_attempts()
+        ins = make_pick_instruction(self._rng, [self.specs[i] for i in grasp])
+        self.target_indices = sorted(grasp[j] for j in ins.target_indices)
+        self._sample_place_task([i for i in on_table if i >= self.n_grasp_zone])
+        self.pick_instruction_text = ins.text
+        self.instruction_text = f"{ins.text} and {self.place_instruction_text}"
+        self.instruction_meta = {"template": ins.template, "keyword": ins.keyword, **self.place_meta}
+
+    def _on_lifted(self, i: int) -> bool:
+        if i in self.target_indices:  # keep it in the hand for the place
+            self.held, self.picked = i, True
+            return True
+        self.remove_object(i)
+        return False
+
+    def _done(self) -> bool:
+        return self.placed or (not self.picked and (not self.targets_remaining()
+                                                     or self.attempts >= self.max_attempts))
+
+    def step(self, action):
+        """One grasp attempt or the place; returns ManiSkill-style batched (obs, reward, terminated, truncated, info)."""
+        if self._done():
+            raise RuntimeError("the episode is over: call reset()")
+        if self.picked:
+            self._do_place(action)
+            self.placed = True
+            self.success = self.place_succeeded()
+        else:
+            self._grasp_step(action)
+        obs = self.get_obs()
+        info = self.task_info()
+        terminated = self.placed or (not self.picked and not self.targets_remaining())
+        truncated = not terminated and not self.picked and self.attempts >= self.max_attempts
+        return obs, torch.tensor([float(self.success)]), torch.tensor([terminated]), torch.tensor([truncated]), info
+
+    def task_info(self) -> dict[str, Any]:
+        """ClutterPick's :meth:`pick_info` plus: ``phase`` ("grasp" / "place" / "done"),
+        ``grasp_attempts`` (= ``attempts``, the planning steps), ``grasp_region`` (x_min, y_min,
+        x_max, y_max of the grasp zone, m: where grasp proposals belong), ``picked`` (a target was grasped), the
+        place fields of :meth:`PlacingMixin.place_fields`, ``pick_instruction``, and ``termination``
+        "" / success / place_failed / targets_gone / max_attempts.
+        """
+        info = self.pick_info()
+        phase = "done" if self._done() else ("place" if self.picked else "grasp")
+        termination = ""
+        if self.placed:
+            termination = "success" if self.success else "place_failed"
+        elif phase == "done":
+            termination = "targets_gone" if not self.targets_remaining() else "max_attempts"
+        info.update(self.place_fields(), phase=phase, grasp_region=list(self.grasp_region), grasp_attempts=int(self.attempts), picked=bool(self.picked),
+                    success=bool(self.success), pick_instruction=self.pick_instruction_text, termination=termination)
+        return info
+
+    def current_scene(self, case_id: str | None = None) -> ClutterScene:
+        """The scene as it is now (objects on the table, settled poses), e.g. to save as a case."""
+        keep = self.on_table()
+        new = {old: k for k, old in enumerate(keep)}
+        return ClutterScene(object_ids=[self.specs[i].id for i in keep],
+                            poses=[self.objects[i].pose.raw_pose[0].tolist() for i in keep],
+                            instruction=self.instruction_text,
+                            target_indices=[new[i] for i in self.target_indices if i in new],
+                            object_set=self.object_set, split=self.split, seed=int(self._episode_seed[0]),
+                            case_id=case_id,
+                            meta={**self.instruction_meta, "pick_instruction": self.pick_instruction_text,
+                                  "place_instruction": self.place_instruction_text,
+                                  "grasp_zone_objects": sum(1 for i in keep if i < self.n_grasp_zone)},
+                            relation=self.relation,
+                            reference_indices=[new[i] for i in self.reference_indices if i in new])

@@ -1,0 +1,78 @@
+"""Place candidates (A²-style, privileged) and the place-phase policies; no simulator needed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from grasp_models.place_proposer import PlaceProposer
+from graspenvs.place_set import KIND_FREE, KIND_IN, KIND_NEAR, PlaceSet
+from graspenvs.relations import Footprint
+from policies import make_policy
+
+
+def _box_cloud(cx: float, cy: float, sx: float, sy: float, h: float, n: int = 400, seed: int = 0) -> np.ndarray:
+    """Points on the top face of a box standing on the table."""
+    rng = np.random.default_rng(seed)
+    return np.c_[rng.uniform(cx - sx / 2, cx + sx / 2, n), rng.uniform(cy - sy / 2, cy + sy / 2, n), np.full(n, h)]
+
+
+def _scene():
+    table = np.c_[np.random.default_rng(1).uniform(-0.3, 0.15, (3000, 2)), np.zeros(3000)]
+    box = _box_cloud(-0.10, 0.0, 0.12, 0.06, 0.07)
+    can = _box_cloud(0.05, 0.15, 0.06, 0.06, 0.12, seed=2)
+    held = _box_cloud(-0.30, 0.0, 0.045, 0.045, 0.30, n=50, seed=3)
+    pts = np.r_[table, box, can, held]
+    seg = np.r_[np.full(len(table), -1), np.zeros(len(box)), np.ones(len(can)), np.full(len(held), 2)].astype(int)
+    return pts, seg
+
+
+def test_candidates_inside_footprints_and_in_the_free_ring():
+    pts, seg = _scene()
+    ps = PlaceProposer().propose(pts, segmentation=seg, rng=np.random.default_rng(0), held_index=2)
+    assert isinstance(ps, PlaceSet) and set(ps.kinds) == {KIND_IN, KIND_NEAR, KIND_FREE}
+    assert 2 not in ps.object_ids  # never a candidate for the held object
+    box_fp = Footprint.of_vertices(pts[seg == 0])
+    for i in np.flatnonzero(ps.object_ids == 0):
+        d = box_fp.signed_distance(ps.positions[i])
+        if ps.kinds[i] == KIND_IN:
+            assert d < 0 and abs(ps.positions[i, 2] - 0.07) < 1e-6  # on the box top
+        else:
+            assert 0.02 < d <= 0.15 and ps.positions[i, 2] == 0.0  # on the table, in the ring
+    np.testing.assert_allclose(np.linalg.norm(ps.quats_wxyz, axis=1), 1.0)
+    a = ps.action(0)
+    assert a.shape == (8,) and a[7] == 0.0
+
+
+def test_place_proposer_is_deterministic_and_privileged():
+    pts, seg = _scene()
+    p = PlaceProposer()
+    a = p.propose(pts, segmentation=seg, rng=np.random.default_rng(5), held_index=2)
+    b = p.propose(pts, segmentation=seg, rng=np.random.default_rng(5), held_index=2)
+    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.kinds, b.kinds)
+    with pytest.raises(ValueError, match="privileged"):
+        p.propose(pts)
+    bad = pts.copy()
+    bad[3] = np.nan
+    with pytest.raises(ValueError):
+        p.propose(bad, segmentation=seg)
+
+
+def test_oracle_place_takes_the_candidate_of_the_relation_kind_on_a_reference():
+    ps = PlaceSet.from_yaws(np.zeros((4, 3)), np.zeros(4), [0.9, 0.5, 0.4, 0.3], [1, 0, 0, -1],
+                            [KIND_IN, KIND_IN, KIND_NEAR, KIND_FREE])
+    pol = make_policy("oracle")
+    pol.reset(seed=0)
+    info = {"phase": "place", "relation_region": "in", "reference_indices": [0], "attempts": 0, "lifted_object": -1}
+    assert pol.act({}, ps, info) == 1
+    assert pol.act({}, ps, {**info, "relation_region": "out"}) == 2
+    assert make_policy("top_score").act({}, ps, info) == 0
+
+
+def test_place_set_rejects_unknown_kinds_and_subsets_keep_kinds():
+    with pytest.raises(ValueError, match="unknown place kinds"):
+        PlaceSet.from_yaws(np.zeros((1, 3)), [0.0], [1.0], [0], ["under"])
+    ps = PlaceSet.from_yaws(np.zeros((3, 3)), [0.0, 0.5, 1.0], [1, 2, 3], [0, 1, 2], [KIND_IN, KIND_NEAR, KIND_FREE])
+    sub = ps[np.array([2, 0])]
+    assert isinstance(sub, PlaceSet) and list(sub.kinds) == [KIND_FREE, KIND_IN]
+    np.testing.assert_allclose(sub.yaws, [1.0, 0.0])
