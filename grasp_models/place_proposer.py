@@ -14,13 +14,16 @@ from scipy.spatial import cKDTree
 
 from grasp_models.pointcloud import validate_points
 from graspenvs.place_set import KIND_FREE, KIND_IN, KIND_NEAR, PlaceSet
+from graspenvs.relations import NEAR_MAX_DISTANCE
 
 OBJECT_MIN_Z = 0.005        # m: object points below this are table-level noise
 SURFACE_RADIUS = 0.015      # m: the surface height at a spot = highest object point this close (xy)
 FREE_MIN_HEIGHT = 0.01      # m: a spot is free when no object point within the held radius is higher
 HELD_RADIUS_RANGE = (0.02, 0.08)  # m: clip of the held object's radius estimated from its points
 DEFAULT_HELD_RADIUS = 0.04  # m: when the held object is not visible
-NEAR_GAP_RANGE = (0.01, 0.05)  # m of free table between the held object's rim and the reference's
+NEAR_MIN_GAP = 0.005        # m of free table at least between the held object's rim and the reference's
+NEAR_MAX_CENTRE = NEAR_MAX_DISTANCE - 0.01  # m: ring candidates keep 1 cm inside the "near" relation's edge
+NEAR_TRIES = 24             # ring spots tried per wanted "near" candidate (crowded tables need many)
 
 
 class PlaceProposer:
@@ -91,14 +94,16 @@ class PlaceProposer:
                 out_o.append(int(j))
                 out_k.append(KIND_IN)
             found = 0
-            for angle in rng.uniform(0, 2 * np.pi, size=8 * self.per_object_near):
+            for angle in rng.uniform(0, 2 * np.pi, size=NEAR_TRIES * self.per_object_near):
                 d = np.array([np.cos(angle), np.sin(angle)])
                 reach = float(np.max((obj_xy - c) @ d))  # footprint extent along d
-                xy = c + (reach + r_held + rng.uniform(*NEAR_GAP_RANGE)) * d
+                # the gap grows as needed on a crowded table, up to the relation's edge
+                gap = rng.uniform(NEAR_MIN_GAP, max(NEAR_MIN_GAP, NEAR_MAX_CENTRE - r_held))
+                xy = c + (reach + r_held + gap) * d
                 if not inside_region(xy) or height_at(xy, r_held + 0.005) > FREE_MIN_HEIGHT:
                     continue
                 out_p.append([xy[0], xy[1], 0.0])
-                out_s.append(0.5)
+                out_s.append(0.9 - 2.0 * gap)  # closer to the reference = more clearly "near"
                 out_o.append(int(j))
                 out_k.append(KIND_NEAR)
                 found += 1

@@ -15,8 +15,8 @@ class OraclePlacePolicy(TopScorePolicy):
     """Privileged: the best-scored candidate made for a valid reference with the relation's kind.
 
     In-region relations (on / in / to ...) take an ``in`` candidate of an object with the reference's
-    label, out-region ones (near / next to ...) a ``near`` candidate; falls back to the best-scored
-    candidate when none fits.
+    label, out-region ones (near / next to ...) a ``near`` candidate. When none fits (a crowded ring),
+    an out-region relation takes the table spot nearest to a reference, else the best-scored candidate.
     """
 
     name = "oracle"
@@ -27,8 +27,16 @@ class OraclePlacePolicy(TopScorePolicy):
         if kinds is None:
             return np.zeros(len(proposals), dtype=bool)
         kind = KIND_IN if info["relation_region"] == "in" else KIND_NEAR
-        refs = np.asarray(info["reference_indices"], dtype=np.int64)
-        return (kinds == kind) & np.isin(proposals.object_ids, refs)
+        on_ref = np.isin(proposals.object_ids, np.asarray(info["reference_indices"], dtype=np.int64))
+        mask = (kinds == kind) & on_ref
+        if mask.any() or kind == KIND_IN:
+            return mask
+        centres = proposals.positions[(kinds == KIND_IN) & on_ref, :2]
+        table = np.flatnonzero(kinds != KIND_IN)
+        if len(centres) and len(table):
+            d = np.linalg.norm(proposals.positions[table, None, :2] - centres[None], axis=-1).min(axis=1)
+            mask[table[int(np.argmin(d))]] = True
+        return mask
 
 
 class PhasePolicy:

@@ -76,3 +76,10 @@ def test_place_set_rejects_unknown_kinds_and_subsets_keep_kinds():
     sub = ps[np.array([2, 0])]
     assert isinstance(sub, PlaceSet) and list(sub.kinds) == [KIND_FREE, KIND_IN]
     np.testing.assert_allclose(sub.yaws, [1.0, 0.0])
+
+
+def test_oracle_place_falls_back_to_the_table_spot_nearest_the_reference():
+    ps = PlaceSet.from_yaws(np.array([[0, 0, 0.05], [0.3, 0, 0], [0.1, 0, 0], [0.25, 0, 0]]), np.zeros(4),
+                            [1.0, 0.9, 0.1, 0.1], [0, 1, -1, -1], [KIND_IN, KIND_NEAR, KIND_FREE, KIND_FREE])
+    info = {"phase": "place", "relation_region": "out", "reference_indices": [0], "attempts": 0, "lifted_object": -1}
+    assert make_policy("oracle").act({}, ps, info) == 2

@@ -25,7 +25,7 @@ import torch
 
 from graspenvs.scene import ClutterScene
 from graspenvs.tasks.clutter_base import ClutterTableEnv
-from graspenvs.tasks.placing import PlacingMixin, can_hold
+from graspenvs.tasks.placing import PlacingMixin, can_hold, can_support
 
 
 class ClutterPlaceEnv(PlacingMixin, ClutterTableEnv):
@@ -58,11 +58,15 @@ class ClutterPlaceEnv(PlacingMixin, ClutterTableEnv):
         super().__init__(*args, num_objects=num_objects, **kwargs)
 
     def _sample_specs(self) -> list:
+        """The held object (one :func:`can_hold` accepts), one object that can carry it (so in-region
+        relations are always possible, as often as out-region ones) and ``num_objects - 1`` others."""
         holdable = [k for k, s in enumerate(self.split_specs) if can_hold(s)]
         held = holdable[int(self._rng.integers(len(holdable)))]
-        rest = [k for k in range(len(self.split_specs)) if k != held]
-        idx = sorted(int(rest[j]) for j in self._rng.choice(len(rest), size=self.num_objects, replace=False))
-        return [self.split_specs[k] for k in idx] + [self.split_specs[held]]
+        supports = [k for k, s in enumerate(self.split_specs) if can_support(s) and k != held]
+        support = supports[int(self._rng.integers(len(supports)))]
+        rest = [k for k in range(len(self.split_specs)) if k not in (held, support)]
+        idx = [int(rest[j]) for j in self._rng.choice(len(rest), size=self.num_objects - 1, replace=False)]
+        return [self.split_specs[k] for k in sorted(idx + [support])] + [self.split_specs[held]]
 
     def _prepare_episode(self, scene: ClutterScene | None) -> None:
         self._reset_place()

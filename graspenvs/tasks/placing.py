@@ -31,6 +31,9 @@ HELD_MAX_LENGTH = 0.13       # m: longer horizontal extent (longer objects swing
 HELD_MAX_ASPECT = 1.35       # height / narrower extent: taller objects topple when set down
 SUPPORT_MIN_WIDTH = 0.06     # m: narrower horizontal extent of an object something can rest on/in
 SUPPORT_MAX_HEIGHT = 0.14    # m: taller objects (bottles) end in a neck, not a surface
+# height / narrower extent: deeper, narrower vessels (cups, mugs, cans) have openings narrower than
+# the open Panda hand (~0.09 m across the fingers), so a top-down place into them hits the rim.
+SUPPORT_MAX_ASPECT = 1.2
 NO_SUPPORT_SHAPES = ("conical", "pyramidal", "dumbbell-shaped", "long")  # pointed, rounded or thin tops
 HOLD_TCP_OFFSET = (-0.22, 0.0, 0.30)  # m from view_center (z absolute): where the held object waits
 
@@ -45,7 +48,8 @@ def can_hold(spec) -> bool:
 def can_support(spec) -> bool:
     """Whether something can come to rest on/in the object standing upright (in-region references)."""
     return (spec.geometry.get("kind") not in ROLLING_GEOMETRIES and spec.shape not in NO_SUPPORT_SHAPES
-            and min(spec.size[:2]) >= SUPPORT_MIN_WIDTH and spec.size[2] <= SUPPORT_MAX_HEIGHT)
+            and min(spec.size[:2]) >= SUPPORT_MIN_WIDTH and spec.size[2] <= SUPPORT_MAX_HEIGHT
+            and spec.size[2] <= SUPPORT_MAX_ASPECT * min(spec.size[:2]))
 
 
 class PlacingMixin:
