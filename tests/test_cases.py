@@ -25,6 +25,27 @@ def test_case_files_have_protocol_sizes_and_split_objects(split):
     assert json.loads(case_file("pick", split).read_text())["generator"]["command"].startswith("graspenvs-eval")
 
 
+@pytest.mark.parametrize("task, split", [(t, s) for t in ("place", "pickplace") for s in ("seen", "unseen")])
+def test_place_case_files_have_protocol_sizes_and_split_vocabulary(task, split):
+    from graspenvs.relations import RELATIONS
+
+    cases = load_cases(task, split)
+    assert len(cases) == CASE_COUNTS[(task, split)]
+    split_ids = set(load_catalogue().ids(split))
+    for c in cases:
+        assert set(c.object_ids) <= split_ids and c.split == split
+        assert c.relation in RELATIONS[split] and c.reference_indices
+        assert c.relation in c.instruction
+        labels = {c.object_ids[i] for i in c.reference_indices}
+        assert len({load_catalogue().get(i).label for i in labels}) == 1  # one reference label
+        if task == "place":
+            assert len(c.object_ids) == OBJECTS_PER_SCENE[(task, split)] + 1 and c.held_index == len(c.object_ids) - 1
+            assert c.held_index not in c.reference_indices
+        else:
+            n_grasp = c.meta["grasp_zone_objects"]
+            assert all(i < n_grasp for i in c.target_indices) and all(i >= n_grasp for i in c.reference_indices)
+
+
 def test_unknown_case_set_is_a_clear_error():
     with pytest.raises(ValueError, match="no benchmark cases"):
         load_cases("stack", "seen")

@@ -78,3 +78,25 @@ def test_rgb_array_render_is_an_image_of_the_scene():
         assert frame.std() > 10  # a real picture (table, robot, objects), not a blank buffer
     finally:
         env.close()
+
+
+def test_place_envs_pass_the_same_checks():
+    import gymnasium as gym
+
+    from graspenvs.place_primitive import yaw_quat_wxyz
+
+    place = np.array([-0.05, -0.12, 0.0, *yaw_quat_wxyz(0.3), 0.0], dtype=np.float32)
+    for env_id, kwargs, action in [
+        ("graspenvs/ClutterPlace-v0", {"num_objects": 3}, place),
+        ("graspenvs/ClutterPickPlace-v0", {"num_objects": 3, "place_objects": 2}, top_down_action(-0.08, -0.15, 0.03)),
+    ]:
+        env = gym.make(env_id, camera_width=32, camera_height=32, **kwargs)
+        try:
+            check_observation_space(env.observation_space)
+            env_checker.check_reset_return_type(env)
+            env_checker.check_reset_seed_determinism(env)
+            env_reset_passive_checker(env, seed=0)
+            env_step_passive_checker(env, action)
+            assert env.action_space.contains(action)
+        finally:
+            env.close()
