@@ -1,7 +1,7 @@
 """The gymnasium face of the ManiSkill tasks: numpy, unbatched, fixed-shape spaces.
 
 ``gym.make("graspenvs/ClutterPick-v0", **kwargs)`` builds :class:`ClutterPickEnv` with CPU defaults
-and wraps it in :class:`GraspEnvWrapper`.
+and wraps it in :class:`GraspEnvWrapper`; likewise ``ClutterPlace-v0`` and ``ClutterPickPlace-v0``.
 """
 
 from __future__ import annotations
@@ -55,7 +55,9 @@ class GraspEnvWrapper(gym.Wrapper):
     instruction    Text           the language instruction
     ============== ============== ============================================================
 
-    Action: ``Box(8)`` ``[x, y, z, qw, qx, qy, qz, width]`` (see :class:`ClutterPickEnv`).
+    Action: ``Box(8)``: a grasp ``[x, y, z, qw, qx, qy, qz, width]`` (see :class:`ClutterPickEnv`), or
+    in a place phase a pose for the held object (see :class:`ClutterPlaceEnv`); ``info["phase"]``.
+    ``reset`` returns the task's ``task_info()`` as ``info``.
     """
 
     def __init__(self, env: gym.Env, privileged: bool = True):

@@ -1,4 +1,7 @@
-"""A² pick-instruction templates and the sampler that fills them from a scene's objects.
+"""A² instruction templates (pick and place) and the samplers that fill them from a scene's objects.
+
+Place instructions ("put it {relation} the {reference}", three templates, uniform) are made by
+:func:`make_place_instruction`; the relation vocabulary lives in :mod:`graspenvs.relations`.
 
 Templates (A², sampled with p = .4 / .2 / .1 / .1 / .2; see protocol.md):
 
