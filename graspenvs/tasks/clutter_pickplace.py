@@ -25,7 +25,7 @@ import torch
 from graspenvs.language import make_pick_instruction
 from graspenvs.scene import ClutterScene
 from graspenvs.tasks.clutter_pick import ClutterPickEnv
-from graspenvs.tasks.placing import PlacingMixin
+from graspenvs.tasks.placing import PlacingMixin, can_support
 
 
 class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
@@ -49,12 +49,12 @@ class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
     """
 
     grasp_zone_center = (-0.08, -0.15)
-    place_zone_center = (-0.08, 0.18)
-    place_zone_radius = 0.12
-    zone_max_dist = 0.17       # m: objects farther from their zone's centre are re-dropped / removed
+    place_zone_center = (-0.08, 0.20)
+    place_zone_radius = 0.11
+    zone_max_dist = 0.25       # m: objects farther from their zone's centre are re-dropped / removed
     # (x_min, y_min, x_max, y_max), m: the grasp zone as the task states it (info["grasp_region"]);
     # grasp proposers are given only the points inside it, the place zone lies beyond y_max.
-    grasp_region = (-0.40, -0.40, 0.25, 0.02)
+    grasp_region = (-0.40, -0.40, 0.25, 0.0)
     view_center = (-0.08, 0.02)
     view_distance = 1.25
 
@@ -68,9 +68,14 @@ class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
                              f"{len(self.split_specs)}")
 
     def _sample_specs(self) -> list:
-        n = min(self.num_objects + self.place_objects, len(self.split_specs))
-        idx = self._rng.choice(len(self.split_specs), size=n, replace=False)
-        grasp, place = sorted(idx[: self.num_objects]), sorted(idx[self.num_objects:])
+        """Disjoint objects for the two zones; the place zone always has one object that can carry
+        another (so in-region relations are possible, as often as out-region ones)."""
+        supports = [k for k, s in enumerate(self.split_specs) if can_support(s)]
+        support = supports[int(self._rng.integers(len(supports)))]
+        rest = [k for k in range(len(self.split_specs)) if k != support]
+        idx = [int(rest[j]) for j in self._rng.choice(len(rest), size=self.num_objects + self.place_objects - 1,
+                                                      replace=False)]
+        grasp, place = sorted(idx[: self.num_objects]), sorted(idx[self.num_objects:] + [support])
         return [self.split_specs[i] for i in grasp] + [self.split_specs[i] for i in place]
 
     def _prepare_episode(self, scene: ClutterScene | None) -> None:
@@ -83,11 +88,15 @@ class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
         self._drop_pile([i for i in indices if i < self.n_grasp_zone], self.grasp_zone_center)
 
     def _outside_pile(self) -> list[int]:
+        """Objects off the table, too far from their zone, or across the line between the zones."""
         out = []
+        y_line = self.grasp_region[3]
         for i in self.on_table():
-            c = np.asarray(self.grasp_zone_center if i < self.n_grasp_zone else self.place_zone_center)
+            grasp_zone = i < self.n_grasp_zone
+            c = np.asarray(self.grasp_zone_center if grasp_zone else self.place_zone_center)
             p = self.objects[i].pose.p[0].numpy()
-            if p[2] < -0.02 or np.linalg.norm(p[:2] - c) > self.zone_max_dist:
+            crossed = p[1] > y_line if grasp_zone else p[1] < y_line + 0.02
+            if p[2] < -0.02 or crossed or np.linalg.norm(p[:2] - c) > self.zone_max_dist:
                 out.append(i)
         return out
 
