@@ -6,6 +6,8 @@ Examples::
     graspenvs-eval --task pick --episodes 20 --seed 7 --policy random --out results/random_scenes
     graspenvs-eval catalogue --split unseen          # print the object catalogue
     graspenvs-eval make-cases --task pick             # regenerate the committed benchmark cases
+    graspenvs-eval --task pick --max-cases 1 --runs 2 --record rec/ --video vid/ --out results/look
+    graspenvs-eval report results/pick_seen results/look --out report/   # Markdown + PNG plots
 
 Results stream to ``OUT/episodes.jsonl`` (one line per finished episode); ``OUT/summary.json`` is
 recomputed from those records at the end. Re-running with the same ``--out`` resumes.
@@ -72,7 +74,8 @@ def run_eval(args) -> dict[str, Any]:
                              "catalogue_version": load_catalogue().version,
                              "cases_sha256": _cases_digest(args.task, args.split) if args.episodes is None else None})
     done = log.done_keys()
-    todo = [Job(s.key, {"cfg": cfg, "spec": s.__dict__}) for s in specs if s.key not in done]
+    job_cfg = _with_observers(cfg, args)
+    todo = [Job(s.key, {"cfg": job_cfg, "spec": s.__dict__}) for s in specs if s.key not in done]
     if done:
         print(f"resuming {out}: {len(done)} episodes already recorded, {len(todo)} to run", file=sys.stderr)
     executor = LocalProcessExecutor(args.workers) if args.workers > 1 else InProcessExecutor()
@@ -94,6 +97,17 @@ def run_eval(args) -> dict[str, Any]:
     return summary
 
 
+def _with_observers(cfg: dict[str, Any], args) -> dict[str, Any]:
+    """``cfg`` plus what ``--record`` / ``--video`` ask for (kept out of meta.json: they change no result)."""
+    out = dict(cfg)
+    if args.record:
+        out["record_dir"] = str(Path(args.record).resolve())
+    if args.video:
+        out["video_dir"] = str(Path(args.video).resolve())
+        out["env_kwargs"] = dict(cfg["env_kwargs"], render_mode="rgb_array")
+    return out
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="graspenvs-eval", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -110,6 +124,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--camera-size", type=int, default=128, help="camera width = height (pixels)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (one simulator each)")
     p.add_argument("--out", required=True, help="results directory (resumed if it exists)")
+    p.add_argument("--record", metavar="DIR", default=None,
+                   help="write a rerun recording (.rrd) per episode to DIR; open it with `rerun FILE.rrd`")
+    p.add_argument("--video", metavar="DIR", default=None,
+                   help="write a video per episode to DIR (third-person camera, one frame per attempt)")
     return p
 
 
@@ -124,6 +142,10 @@ def main(argv: list[str] | None = None) -> int:
         a = ap.parse_args(argv[1:])
         print(catalogue_table(load_catalogue(a.object_set), split=a.split))
         return 0
+    if argv and argv[0] == "report":
+        from eval.report import report_cli
+
+        return report_cli(argv[1:])
     if argv and argv[0] == "make-cases":
         from graspenvs.cases import make_cases_cli
 

@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from eval.executor import Job
+from eval.observer import EpisodeObserver, observer_from_config
 from graspenvs.grasp_set import GraspSet
 
 
@@ -37,8 +38,11 @@ def within_action_space(proposals: GraspSet, space: gym.spaces.Box) -> GraspSet:
 
 
 def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: str,
-                proposer_name: str) -> dict[str, Any]:
-    """Run one pick episode and return its record (see :mod:`eval.records`)."""
+                proposer_name: str, observer: EpisodeObserver | None = None) -> dict[str, Any]:
+    """Run one pick episode and return its record (see :mod:`eval.records`).
+
+    ``observer`` (optional) is told about the reset, every step and the end (recordings, videos).
+    """
     t0 = time.perf_counter()
     options = {"scene": spec.scene} if spec.scene is not None else None  # the env validates the dict
     obs, info = env.reset(seed=spec.seed, options=options)
@@ -47,6 +51,8 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
     attempt_log: list[dict[str, Any]] = []
     termination = ""
     objects_initial = int(info["objects_initial"])
+    if observer is not None:
+        observer.on_reset(obs, info, spec)
     while True:
         t_prop = time.perf_counter()
         valid = obs["valid"] > 0
@@ -60,6 +66,7 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
             termination = "no_candidate"
             break
         choice = policy.act(obs, proposals, info)
+        obs_before = obs
         obs, _, terminated, truncated, info = env.step(proposals.action(choice))
         attempt_log.append({
             "attempt": info["attempts"],
@@ -72,10 +79,12 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
             "propose_s": round(propose_s, 4),
             "primitive_s": round(info["attempt_time_s"], 4),
         })
+        if observer is not None:
+            observer.on_step(obs_before, proposals, int(choice), obs, info, attempt_log[-1])
         if terminated or truncated:
             termination = info["termination"]
             break
-    return {
+    record = {
         "key": spec.key,
         "task": spec.task,
         "split": spec.split,
@@ -94,6 +103,9 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
         "instruction": info["instruction"],
         "attempt_log": attempt_log,
     }
+    if observer is not None:
+        observer.on_end(record)
+    return record
 
 
 # ---------------------------------------------------------------- worker-process side
@@ -117,7 +129,12 @@ def _components(cfg: dict[str, Any]):
 
 
 def run_job(job: Job) -> dict[str, Any]:
-    """Executor entry point: ``job.payload`` = {"cfg": {...}, "spec": EpisodeSpec fields}."""
+    """Executor entry point: ``job.payload`` = {"cfg": {...}, "spec": EpisodeSpec fields}.
+
+    Optional ``cfg`` keys ``record_dir`` / ``video_dir`` (plain paths) ask for a rerun recording /
+    video per episode (:func:`eval.observer.observer_from_config`).
+    """
     cfg = job.payload["cfg"]
     env, proposer, policy = _components(cfg)
-    return run_episode(env, proposer, policy, EpisodeSpec(**job.payload["spec"]), cfg["policy"], cfg["proposer"])
+    return run_episode(env, proposer, policy, EpisodeSpec(**job.payload["spec"]), cfg["policy"], cfg["proposer"],
+                       observer=observer_from_config(cfg, env))

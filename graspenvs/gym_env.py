@@ -6,8 +6,10 @@ and wraps it in :class:`GraspEnvWrapper`.
 
 from __future__ import annotations
 
+import os
 import string
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -24,6 +26,33 @@ CLOUD_LOW = np.array([-0.50, -0.55, -0.02])
 CLOUD_HIGH = np.array([0.40, 0.55, 0.45])
 POINT_LIMIT = 10.0  # m: point coordinates are clipped to ±this (pixels that see nothing lie far away)
 MAX_SCENE_OBJECTS = 1024  # upper bound of segmentation indices in the observation space
+
+
+RENDER_MODES = ("rgb_array", "human")
+RENDER_FPS = 1  # one rendered frame per primitive (a grasp attempt takes ~2 s of simulated time)
+
+
+def display_available() -> bool:
+    """True when an X11 or Wayland display is reachable (``DISPLAY`` / ``WAYLAND_DISPLAY`` set)."""
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def check_render_mode(render_mode: str | None) -> None:
+    """Refuse render modes the env cannot serve here, with what to do instead.
+
+    ``"rgb_array"``: ``render()`` returns the third-person camera image, (512, 512, 3) uint8.
+    ``"human"``: ``render()`` shows the scene in SAPIEN's viewer window and returns None; it needs a
+    display. ``None``: no rendering (``render()`` warns and returns None, as gymnasium envs do).
+    """
+    if render_mode is None:
+        return
+    if render_mode not in RENDER_MODES:
+        raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
+    if render_mode == "human" and not display_available():
+        raise RuntimeError(
+            "render_mode='human' opens a viewer window, but no display is available (DISPLAY and "
+            "WAYLAND_DISPLAY are unset). Use render_mode='rgb_array' and save the frames, or "
+            "graspenvs-eval --video DIR / --record DIR to look at episodes afterwards.")
 
 
 def cpu_defaults(kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -56,7 +85,14 @@ class GraspEnvWrapper(gym.Wrapper):
     ============== ============== ============================================================
 
     Action: ``Box(8)`` ``[x, y, z, qw, qx, qy, qz, width]`` (see :class:`ClutterPickEnv`).
+
+    Rendering (``render_mode`` at ``gym.make``): ``"rgb_array"`` → ``render()`` returns the
+    third-person camera as (512, 512, 3) uint8; ``"human"`` → SAPIEN's viewer window (needs a
+    display), ``render()`` returns None; ``None`` → ``render()`` warns and returns None.
+    ``metadata["render_fps"]`` is 1: one frame per primitive is the natural rate.
     """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
 
     def __init__(self, env: gym.Env, privileged: bool = True):
         super().__init__(env)
@@ -106,17 +142,54 @@ class GraspEnvWrapper(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(np.asarray(action))
         return self._convert(obs), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
+        """The third-person view as (H, W, 3) uint8 for ``"rgb_array"``; None otherwise (see class doc)."""
+        mode = self.env.unwrapped.render_mode
+        if mode is None:
+            gym.logger.warn("render() called without a render_mode: pass render_mode='rgb_array' "
+                            "(or 'human' with a display) to gym.make")
+            return None
         frame = self.env.render()
+        if mode == "human":
+            return None  # the viewer window shows the frame
         if isinstance(frame, torch.Tensor):
             frame = frame.cpu().numpy()
         return None if frame is None else np.asarray(frame)[0]
+
+
+@dataclass(frozen=True)
+class CameraParams:
+    """One observation camera, OpenCV convention (x right, y down, z forward), metres.
+
+    The fused cloud of the observation holds the cameras' pixels in the order of
+    :func:`camera_params`, each camera's ``height × width`` pixels row-major, so
+    ``obs["rgb"][k*h*w:(k+1)*h*w].reshape(h, w, 3)`` is camera ``k``'s image.
+    """
+
+    name: str
+    width: int
+    height: int
+    intrinsic: np.ndarray  # (3, 3) pixel-from-camera matrix K
+    cam2world: np.ndarray  # (4, 4) camera pose in the world frame
+
+
+def camera_params(env: gym.Env) -> list[CameraParams]:
+    """The observation cameras of a graspenvs env (fixed for an episode; read them after ``reset``)."""
+    base = env.unwrapped
+    out = []
+    for name, p in base.get_sensor_params().items():
+        world2cam = np.eye(4)
+        world2cam[:3] = p["extrinsic_cv"][0].cpu().numpy()
+        out.append(CameraParams(name, int(base.camera_width), int(base.camera_height),
+                                p["intrinsic_cv"][0].cpu().numpy().astype(np.float64), np.linalg.inv(world2cam)))
+    return out
 
 
 def make_clutter_pick(privileged: bool = True, **kwargs) -> gym.Env:
     """Entry point of ``graspenvs/ClutterPick-v0`` (keyword arguments: see :class:`ClutterPickEnv`)."""
     from graspenvs.tasks.clutter_pick import ClutterPickEnv
 
+    check_render_mode(kwargs.get("render_mode"))
     return GraspEnvWrapper(ClutterPickEnv(**cpu_defaults(kwargs)), privileged=privileged)
 
 
