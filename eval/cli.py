@@ -104,7 +104,8 @@ def _with_observers(cfg: dict[str, Any], args) -> dict[str, Any]:
         out["record_dir"] = str(Path(args.record).resolve())
     if args.video:
         out["video_dir"] = str(Path(args.video).resolve())
-        out["env_kwargs"] = dict(cfg["env_kwargs"], render_mode="rgb_array")
+        size = {"width": args.video_size, "height": args.video_size}
+        out["env_kwargs"] = dict(cfg["env_kwargs"], render_mode="rgb_array", human_render_camera_configs=size)
     return out
 
 
@@ -128,6 +129,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="write a rerun recording (.rrd) per episode to DIR; open it with `rerun FILE.rrd`")
     p.add_argument("--video", metavar="DIR", default=None,
                    help="write a video per episode to DIR (third-person camera, one frame per attempt)")
+    p.add_argument("--video-size", type=int, default=320,
+                   help="video frame width = height (pixels, a multiple of 16); rendering costs ~60 ms per "
+                        "frame at 320 and ~100 ms at 512 on a CPU")
     return p
 
 
@@ -154,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("runs", "workers", "camera_size"):
         if getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1")
+    if args.video_size < 64 or args.video_size % 16:
+        raise SystemExit(f"--video-size must be a multiple of 16 and >= 64 (H.264 blocks), got {args.video_size}")
     try:
         run_eval(args)
     except KeyboardInterrupt:

@@ -3,7 +3,8 @@
 Rendering during a primitive costs seconds (see the platform notes), so a video holds the frame
 after ``reset`` and one after every ``step`` (the end of a grasp or place primitive): an episode of
 n attempts gives n + 1 frames, shown ``fps`` per second (default 1). Each frame gets a caption bar
-below the picture: the episode key and instruction, and what the last attempt did.
+below the picture: the episode key, the instruction, and what the last attempt did. The frame size is
+the env's render camera (``graspenvs-eval --video-size``, default 320 px).
 
 MP4 (H.264) through imageio's ffmpeg plugin (``imageio-ffmpeg`` bundles the encoder); GIF through
 Pillow where ffmpeg is not available, or when asked for.
@@ -24,8 +25,8 @@ from eval.observer import artefact_path, describe_attempt, object_labels
 
 __all__ = ["CAPTION_HEIGHT", "EpisodeVideo", "VideoObserver", "caption_frame", "default_video_format"]
 
-CAPTION_HEIGHT = 48  # px added below each frame; keeps 512-px frames a multiple of 16 (H.264 blocks)
-CAPTION_FONT_SIZE = 16  # px
+CAPTION_HEIGHT = 48  # px added below each frame (3 lines); keeps frame heights a multiple of 16 (H.264)
+CAPTION_FONT_SIZE = 13  # px
 VideoFormat = Literal["mp4", "gif"]
 
 
@@ -35,7 +36,7 @@ def default_video_format() -> VideoFormat:
 
 
 def caption_frame(frame: np.ndarray, lines: Sequence[str]) -> np.ndarray:
-    """``frame`` (H, W, 3) uint8 with a black bar of :data:`CAPTION_HEIGHT` px and up to two text lines below."""
+    """``frame`` (H, W, 3) uint8 with a black bar of :data:`CAPTION_HEIGHT` px and up to three text lines below."""
     frame = np.asarray(frame, dtype=np.uint8)
     if frame.ndim != 3 or frame.shape[2] != 3:
         raise ValueError(f"expected an (H, W, 3) RGB frame, got shape {frame.shape}")
@@ -44,10 +45,11 @@ def caption_frame(frame: np.ndarray, lines: Sequence[str]) -> np.ndarray:
     canvas.paste(Image.fromarray(frame), (0, 0))
     draw = ImageDraw.Draw(canvas)
     font = ImageFont.load_default(size=CAPTION_FONT_SIZE)
-    max_chars = max(8, int(w / (0.55 * CAPTION_FONT_SIZE)))
-    for i, line in enumerate(list(lines)[:2]):
-        text = line if len(line) <= max_chars else line[: max_chars - 1] + "…"
-        draw.text((6, h + 4 + i * (CAPTION_FONT_SIZE + 5)), text, fill=(255, 255, 255), font=font)
+    for i, line in enumerate(list(lines)[:3]):
+        text = line
+        while text and draw.textlength(text, font=font) > w - 10:  # cut to the frame width
+            text = text[:-2] + "…"
+        draw.text((5, h + 2 + i * (CAPTION_FONT_SIZE + 2)), text, fill=(255, 255, 255), font=font)
     return np.asarray(canvas)
 
 
@@ -83,8 +85,8 @@ class EpisodeVideo:
                 import imageio.v2 as imageio
 
                 self._writer = imageio.get_writer(self.path, format="FFMPEG", fps=self.fps, codec="libx264",
-                                                  quality=7, macro_block_size=16,
-                                                  ffmpeg_log_level="error")
+                                                  quality=7, macro_block_size=16, ffmpeg_log_level="error",
+                                                  output_params=["-preset", "ultrafast"])  # 2.5x less CPU
             self._writer.append_data(frame)
         else:
             self._gif_frames.append(Image.fromarray(frame))
@@ -116,27 +118,28 @@ class VideoObserver:
                              f"this one has render_mode={env.unwrapped.render_mode!r}")
         self.out_dir, self.env, self.fps, self.fmt = Path(out_dir), env, fps, fmt
         self._video: EpisodeVideo | None = None
-        self._title = ""
+        self._title: list[str] = []
         self._labels: list[str] = []
         self.last_path: Path | None = None
 
     def _frame(self, status: str) -> None:
         assert self._video is not None
-        self._video.add(caption_frame(self.env.render(), [self._title, status]))
+        self._video.add(caption_frame(self.env.render(), [*self._title, status]))
 
     def on_reset(self, obs: Mapping, info: Mapping, spec) -> None:
         if self._video is not None:
             self._video.close()
         self._video = EpisodeVideo(artefact_path(self.out_dir, spec.key, ".mp4"), self.fps, self.fmt)
         self._labels = object_labels(self.env, info)
-        self._title = f"{spec.key}: \"{info.get('instruction', '')}\""
+        self._title = [spec.key, f"\"{info.get('instruction', '')}\""]
         self._frame(f"start: {info.get('objects_initial', '?')} objects on the table")
 
     def on_step(self, obs_before, proposals, choice, obs_after, info, attempt_record) -> None:
         k = attempt_record.get("attempt", "?")
         _, what = describe_attempt(info, self._labels)
-        end = f"  -> episode {info['termination']}" if info.get("termination") else ""
-        self._frame(f"attempt {k}: {what}{end}")
+        if info.get("termination"):  # the last frame: say how the episode ended
+            self._title[0] = f"{self._title[0]}  ·  episode: {info['termination']}"
+        self._frame(f"attempt {k}: {what}")
 
     def on_end(self, record) -> None:
         if self._video is not None:

@@ -112,8 +112,9 @@ class ClutterTableEnv(BaseEnv):
     @property
     def _default_human_render_camera_configs(self):
         cx, cy = self.pile_center
-        return CameraConfig("render_camera", sapien_utils.look_at([cx + 0.55, cy + 0.55, 0.5], [cx, cy, 0.05]),
-                            512, 512, fov=1.0, near=0.01, far=10)
+        # Front-left, ~0.7 m from the pile: the pile fills most of the frame, the robot base shows at the edge.
+        return CameraConfig("render_camera", sapien_utils.look_at([cx + 0.38, cy + 0.42, 0.42], [cx, cy, 0.02]),
+                            512, 512, fov=0.9, near=0.01, far=10)
 
     def _load_agent(self, options: dict):
         super()._load_agent(options, ROBOT_BASE_POSE)
