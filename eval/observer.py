@@ -83,7 +83,13 @@ def object_labels(env: gym.Env, info: Mapping[str, Any]) -> list[str]:
 
 def describe_attempt(info: Mapping[str, Any], labels: Sequence[str]) -> tuple[Outcome, str]:
     """How the primitive just executed went, from the env's ``info``: an outcome and a short phrase,
-    e.g. ``("partial", "lifted 5: yellow cup, not a target")``."""
+    e.g. ``("partial", "lifted 5: yellow cup, not a target")``. Steps that are not grasps (no
+    ``lifted_object`` in ``info``, e.g. a place) are judged by ``success`` and ``failure_reason``."""
+    if "lifted_object" not in info:
+        if info.get("success"):
+            return "success", "succeeded"
+        reason = info.get("failure_reason")
+        return ("failure", f"failed: {reason}") if reason else ("partial", "done; goal not reached yet")
     lifted = int(info.get("lifted_object", -1))
     if lifted >= 0:
         name = labels[lifted] if lifted < len(labels) else "?"

@@ -11,7 +11,7 @@ import pytest
 import rerun as rr
 from PIL import Image
 
-from eval.observer import ObserverGroup, artefact_path
+from eval.observer import ObserverGroup, artefact_path, describe_attempt
 from eval.recording import RerunObserver, gripper_wireframes
 from eval.rollout import EpisodeSpec, run_episode
 from eval.video import CAPTION_HEIGHT, EpisodeVideo, VideoObserver, caption_frame
@@ -138,3 +138,14 @@ def test_artefact_names_are_safe_file_names(tmp_path):
     assert artefact_path(tmp_path, "pick_seen_03/run07", ".rrd").name == "pick_seen_03__run07.rrd"
     assert artefact_path(tmp_path, "a b/../c", ".mp4").name == "a_b__..__c.mp4"
     assert artefact_path(tmp_path, "..", ".mp4").name == "episode.mp4"
+
+
+def test_attempt_descriptions():
+    labels = ["red mug", "banana"]
+    assert describe_attempt({"lifted_object": 0, "lifted_is_target": True}, labels) == (
+        "success", "lifted 0: red mug (a target)")
+    assert describe_attempt({"lifted_object": 1, "lifted_is_target": False}, labels)[0] == "partial"
+    assert describe_attempt({"lifted_object": -1, "failure_reason": "slipped"}, labels) == ("failure", "failed: slipped")
+    # a step that is not a grasp (e.g. a place) is judged by success / failure_reason
+    assert describe_attempt({"success": True}, labels)[0] == "success"
+    assert describe_attempt({"success": False, "failure_reason": "unstable"}, labels) == ("failure", "failed: unstable")
