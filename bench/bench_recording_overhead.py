@@ -30,6 +30,28 @@ from grasp_models.registry import make_proposer
 from graspenvs.cases import load_cases
 from policies import make_policy
 
+
+class TimedObserver:
+    """Passes the calls on and adds up the wall time spent in them (seconds)."""
+
+    def __init__(self, inner):
+        self.inner, self.seconds = inner, 0.0
+
+    def _timed(self, fn, *a) -> None:
+        t0 = time.perf_counter()
+        fn(*a)
+        self.seconds += time.perf_counter() - t0
+
+    def on_reset(self, *a) -> None:
+        self._timed(self.inner.on_reset, *a)
+
+    def on_step(self, *a) -> None:
+        self._timed(self.inner.on_step, *a)
+
+    def on_end(self, *a) -> None:
+        self._timed(self.inner.on_end, *a)
+
+
 MODES = {"plain": (False, False), "record": (True, False), "video": (False, True), "record+video": (True, True)}
 
 
@@ -60,21 +82,31 @@ def main() -> None:
         t = os.times()
         return t.user + t.system + t.children_user + t.children_system
 
-    def run(mode: str, spec: EpisodeSpec) -> tuple[float, float, int]:
+    inside = {m: 0.0 for m in MODES}  # wall time spent in the observers' calls, all rounds
+    total = {m: 0.0 for m in MODES}  # wall time of the episodes, all rounds
+
+    def run(mode: str, spec: EpisodeSpec, timed: bool = True) -> tuple[float, float, int]:
         env = envs[mode]
+        inner = observer_from_config(cfgs[mode], env)
+        observer = TimedObserver(inner) if inner is not None else None
         t0, c0 = time.perf_counter(), cpu_s()
-        rec = run_episode(env, proposer, policy, spec, "oracle", "antipodal",
-                          observer=observer_from_config(cfgs[mode], env))
-        return time.perf_counter() - t0, cpu_s() - c0, rec["attempts"]
+        rec = run_episode(env, proposer, policy, spec, "oracle", "antipodal", observer=observer)
+        wall_s = time.perf_counter() - t0
+        if timed:
+            total[mode] += wall_s
+            inside[mode] += observer.seconds if observer is not None else 0.0
+        return wall_s, cpu_s() - c0, rec["attempts"]
 
     for mode in MODES:  # warm-up: first render / first rerun stream / first ffmpeg start
-        run(mode, specs[0])
+        run(mode, specs[0], timed=False)
     wall = {m: [0.0] * args.rounds for m in MODES}
     cpu = {m: [0.0] * args.rounds for m in MODES}
     attempts_of: dict[str, list[int]] = {m: [] for m in MODES}
     for r in range(args.rounds):
-        for spec in specs:  # alternate modes episode by episode: load changes hit every mode alike
-            for mode in MODES:
+        for i, spec in enumerate(specs):  # alternate modes episode by episode, rotating their order, so
+            names = list(MODES)  # load changes and order effects hit every mode alike
+            shift = (r * len(specs) + i) % len(names)
+            for mode in names[shift:] + names[:shift]:
                 w, c, n = run(mode, spec)
                 wall[mode][r] += w
                 cpu[mode][r] += c
@@ -89,6 +121,11 @@ def main() -> None:
         w_over = 100 * (statistics.median(w / p for w, p in zip(wall[mode], wall["plain"])) - 1)
         c_over = 100 * (statistics.median(c / p for c, p in zip(cpu[mode], cpu["plain"])) - 1)
         print(f"  {mode:<13} {min(wall[mode]):9.2f} {min(cpu[mode]):9.2f}  {w_over:+13.1f}% {c_over:+5.1f}%")
+    print("  time inside the observers' calls, relative to the rest of the same episodes (robust to load, "
+          "but blind to background work: rerun's writer thread, the ffmpeg process):")
+    for mode in list(MODES)[1:]:
+        print(f"  {mode:<13} {inside[mode]:6.2f} s of {total[mode]:6.2f} s  ->  overhead "
+              f"{100 * inside[mode] / (total[mode] - inside[mode]):+.1f}%")
     sizes = {m: sum(f.stat().st_size for f in (out / m).rglob("*") if f.is_file()) for m in MODES if m != "plain"}
     print("  files per episode: " + ", ".join(f"{m} {s / 1e6 / len(specs):.1f} MB"
                                                for m, s in sizes.items()) + f"  (in {out})")

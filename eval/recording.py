@@ -124,7 +124,7 @@ class EpisodeRecorder:
         rec.log_instruction(obs["instruction"])
         rec.log_observation(1, obs)
         rec.log_poses(1, grasps, chosen=i)
-        obs, *_ , info = env.step(grasps.action(i))
+        obs, reward, terminated, truncated, info = env.step(grasps.action(i))
         rec.log_attempt(1, "lifted the mug", outcome="success")
         rec.close()
     """

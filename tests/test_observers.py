@@ -53,6 +53,7 @@ def _read_rrd(path) -> dict[str, list]:
 def test_recording_holds_the_story_of_the_episode(episode):
     record, path, _ = episode
     assert path == artefact_path(path.parent, SPEC.key, ".rrd") and path.name == "random__seed3__ep0000.rrd"
+    assert rr.chunk.RrdReader(path).blueprints(), "no default viewer layout in the file"
     data = _read_rrd(path)
     n = record["attempts"]
     assert n >= 1
