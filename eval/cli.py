@@ -9,6 +9,8 @@ Examples::
     graspenvs-eval table results/*                   # A² Table-4 layout from result dirs
     graspenvs-eval catalogue --split unseen          # print the object catalogue
     graspenvs-eval make-cases --task place            # regenerate the committed benchmark cases
+    graspenvs-eval --task pick --max-cases 1 --runs 2 --record rec/ --video vid/ --out results/look
+    graspenvs-eval report results/pick_seen results/look --out report/   # Markdown + PNG plots
 
 Results stream to ``OUT/episodes.jsonl`` (one line per finished episode); ``OUT/summary.json`` is
 recomputed from those records at the end. Re-running with the same ``--out`` resumes.
@@ -76,7 +78,8 @@ def run_eval(args) -> dict[str, Any]:
                              "catalogue_version": load_catalogue().version,
                              "cases_sha256": _cases_digest(args.task, args.split) if args.episodes is None else None})
     done = log.done_keys()
-    todo = [Job(s.key, {"cfg": cfg, "spec": s.__dict__}) for s in specs if s.key not in done]
+    job_cfg = _with_observers(cfg, args)
+    todo = [Job(s.key, {"cfg": job_cfg, "spec": s.__dict__}) for s in specs if s.key not in done]
     if done:
         print(f"resuming {out}: {len(done)} episodes already recorded, {len(todo)} to run", file=sys.stderr)
     executor = LocalProcessExecutor(args.workers) if args.workers > 1 else InProcessExecutor()
@@ -136,6 +139,18 @@ def table_cli(argv: list[str]) -> int:
     return 0
 
 
+def _with_observers(cfg: dict[str, Any], args) -> dict[str, Any]:
+    """``cfg`` plus what ``--record`` / ``--video`` ask for (kept out of meta.json: they change no result)."""
+    out = dict(cfg)
+    if args.record:
+        out["record_dir"] = str(Path(args.record).resolve())
+    if args.video:
+        out["video_dir"] = str(Path(args.video).resolve())
+        size = {"width": args.video_size, "height": args.video_size}
+        out["env_kwargs"] = dict(cfg["env_kwargs"], render_mode="rgb_array", human_render_camera_configs=size)
+    return out
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="graspenvs-eval", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -153,6 +168,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--camera-size", type=int, default=128, help="camera width = height (pixels)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (one simulator each)")
     p.add_argument("--out", required=True, help="results directory (resumed if it exists)")
+    p.add_argument("--record", metavar="DIR", default=None,
+                   help="write a rerun recording (.rrd) per episode to DIR; open it with `rerun FILE.rrd`")
+    p.add_argument("--video", metavar="DIR", default=None,
+                   help="write a video per episode to DIR (third-person camera, one frame per attempt)")
+    p.add_argument("--video-size", type=int, default=320,
+                   help="video frame width = height (pixels, a multiple of 16); rendering costs ~60 ms per "
+                        "frame at 320 and ~100 ms at 512 on a CPU")
     return p
 
 
@@ -169,6 +191,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if argv and argv[0] == "table":
         return table_cli(argv[1:])
+    if argv and argv[0] == "report":
+        from eval.report import report_cli
+
+        return report_cli(argv[1:])
     if argv and argv[0] == "make-cases":
         from graspenvs.cases import make_cases_cli
 
@@ -177,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("runs", "workers", "camera_size"):
         if getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1")
+    if args.video_size < 64 or args.video_size % 16:
+        raise SystemExit(f"--video-size must be a multiple of 16 and >= 64 (H.264 blocks), got {args.video_size}")
     try:
         run_eval(args)
     except KeyboardInterrupt:

@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from eval.executor import Job
+from eval.observer import EpisodeObserver, observer_from_config
 from graspenvs.grasp_set import GraspSet
 
 
@@ -43,12 +44,14 @@ def _in_region(points: np.ndarray, region) -> np.ndarray:
 
 
 def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: str,
-                proposer_name: str, place_proposer=None) -> dict[str, Any]:
+                proposer_name: str, place_proposer=None,
+                observer: EpisodeObserver | None = None) -> dict[str, Any]:
     """Run one episode of any task and return its record (see :mod:`eval.records`).
 
     ``info["phase"]`` (absent in ClutterPick = "grasp") picks the proposer: ``proposer`` for grasps
     (given only the points inside ``info["grasp_region"]`` when the task states one) and
-    ``place_proposer`` for places (also given ``held_index``).
+    ``place_proposer`` for places (also given ``held_index``). ``observer`` (optional) is told about
+    the reset, every step and the end (recordings, videos).
     """
     t0 = time.perf_counter()
     options = {"scene": spec.scene} if spec.scene is not None else None  # the env validates the dict
@@ -58,6 +61,8 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
     attempt_log: list[dict[str, Any]] = []
     termination = ""
     objects_initial = int(info["objects_initial"])
+    if observer is not None:
+        observer.on_reset(obs, info, spec)
     while True:
         t_prop = time.perf_counter()
         phase = info.get("phase", "grasp")
@@ -81,6 +86,7 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
             termination = "no_candidate"
             break
         choice = policy.act(obs, proposals, info)
+        obs_before = obs
         obs, _, terminated, truncated, info = env.step(proposals.action(choice))
         attempt_log.append({
             "phase": phase,
@@ -94,10 +100,12 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
             "propose_s": round(propose_s, 4),
             "primitive_s": round(info["attempt_time_s"], 4),
         })
+        if observer is not None:
+            observer.on_step(obs_before, proposals, int(choice), obs, info, attempt_log[-1])
         if terminated or truncated:
             termination = info["termination"]
             break
-    return {
+    record = {
         "key": spec.key,
         "task": spec.task,
         "split": spec.split,
@@ -121,6 +129,9 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
         "verdict": info.get("verdict"),
         "attempt_log": attempt_log,
     }
+    if observer is not None:
+        observer.on_end(record)
+    return record
 
 
 # ---------------------------------------------------------------- worker-process side
@@ -144,8 +155,12 @@ def _components(cfg: dict[str, Any]):
 
 
 def run_job(job: Job) -> dict[str, Any]:
-    """Executor entry point: ``job.payload`` = {"cfg": {...}, "spec": EpisodeSpec fields}."""
+    """Executor entry point: ``job.payload`` = {"cfg": {...}, "spec": EpisodeSpec fields}.
+
+    Optional ``cfg`` keys ``record_dir`` / ``video_dir`` (plain paths) ask for a rerun recording /
+    video per episode (:func:`eval.observer.observer_from_config`).
+    """
     cfg = job.payload["cfg"]
     env, proposer, policy, place_proposer = _components(cfg)
     return run_episode(env, proposer, policy, EpisodeSpec(**job.payload["spec"]), cfg["policy"], cfg["proposer"],
-                       place_proposer=place_proposer)
+                       place_proposer=place_proposer, observer=observer_from_config(cfg, env))
