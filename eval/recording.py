@@ -55,6 +55,7 @@ STEM_LENGTH = 0.04  # m: the wireframe's stem, drawn from the palm backwards (ag
 CLOUD_RADIUS = 0.0015  # m, point radius in the 3D view
 PROPOSED_RADIUS = 0.0006  # m, line radius of proposed poses
 CHOSEN_RADIUS = 0.0025  # m, line radius of the chosen pose
+PLACE_RADIUS = 0.004  # m, point radius of place candidates
 
 OUTCOME_COLOURS: dict[str | None, tuple[int, int, int]] = {
     "success": (40, 200, 60), "partial": (255, 150, 0), "failure": (230, 30, 30), None: (255, 255, 255)}
@@ -206,12 +207,17 @@ class EpisodeRecorder:
 
     def log_poses(self, attempt: int, poses: PoseSet, chosen: int | None = None,
                   outcome: Outcome | None = None) -> None:
-        """All ``poses`` as gripper wireframes coloured by score, and ``poses[chosen]`` highlighted.
+        """All ``poses`` coloured by score, and ``poses[chosen]`` highlighted.
 
-        Works for grasp and place poses alike (TCP poses, world frame). ``outcome`` colours the chosen
-        pose (see the module docstring); hovering a wireframe in the viewer shows its index and score.
+        Grasps (TCP poses) are drawn as gripper wireframes; place candidates (a
+        :class:`graspenvs.place_set.PlaceSet`: where the held object's centre should rest) as points
+        on the target surface. ``outcome`` colours the chosen pose (see the module docstring);
+        hovering one in the viewer shows its index and score.
         """
         self._stream.set_time("attempt", sequence=int(attempt))
+        if getattr(poses, "kinds", None) is not None:
+            self._log_places(poses, chosen, outcome)
+            return
         widths = getattr(poses, "widths", None)
         frames = gripper_wireframes(poses.positions, poses.quats_wxyz, widths)
         scores = np.asarray(poses.scores, dtype=np.float64).reshape(len(frames))
@@ -231,6 +237,23 @@ class EpisodeRecorder:
         self._stream.log("world/poses/chosen",
                          rr.LineStrips3D(frames[chosen: chosen + 1], colors=[OUTCOME_COLOURS[outcome]],
                                          radii=CHOSEN_RADIUS, labels=[label], show_labels=True))
+
+    def _log_places(self, places, chosen: int | None, outcome: Outcome | None) -> None:
+        pos = np.asarray(places.positions, dtype=np.float32)
+        scores = np.asarray(places.scores, dtype=np.float64).reshape(len(pos))
+        labels = [f"#{i} {k} obj {o}" for i, (k, o) in enumerate(zip(places.kinds, places.object_ids))]
+        self._stream.log("world/poses/proposed", rr.Points3D(pos, colors=_score_colours(scores), radii=PLACE_RADIUS,
+                                                             labels=labels))
+        if chosen is None:
+            self._stream.log("world/poses/chosen", rr.Clear(recursive=False))
+            return
+        if not 0 <= chosen < len(pos):
+            raise IndexError(f"chosen={chosen} is not an index into {len(pos)} poses")
+        # the chosen spot, and a line up to where the object is released from
+        spot = pos[chosen]
+        self._stream.log("world/poses/chosen",
+                         rr.LineStrips3D([[spot, spot + [0.0, 0.0, 0.12]]], colors=[OUTCOME_COLOURS[outcome]],
+                                         radii=CHOSEN_RADIUS, labels=[f"place {labels[chosen]}"], show_labels=True))
 
     def clear_poses(self, attempt: int) -> None:
         """No poses shown from ``attempt`` on (e.g. over the final scene)."""
@@ -269,12 +292,14 @@ class RerunObserver:
         self.env = env
         self._rec: EpisodeRecorder | None = None
         self._labels: list[str] = []
+        self._step = 0  # env steps so far: grasp attempts, then the place of a pick-n-place episode
         self.last_path: Path | None = None
 
     def on_reset(self, obs, info, spec) -> None:
         if self._rec is not None:
             self._rec.close()
         self._labels = object_labels(self.env, info)
+        self._step = 0
         path = artefact_path(self.out_dir, spec.key, ".rrd")
         self._rec = EpisodeRecorder(path, name=spec.key, cameras=camera_params(self.env),
                                     object_labels=self._labels, target_indices=info.get("target_indices", ()))
@@ -290,7 +315,8 @@ class RerunObserver:
 
     def on_step(self, obs_before, proposals, choice, obs_after, info, attempt_record) -> None:
         assert self._rec is not None, "on_step before on_reset"
-        k = int(attempt_record["attempt"])
+        self._step += 1  # not info["attempts"]: a pick-n-place's place step does not count as an attempt
+        k = self._step
         outcome, what = describe_attempt(info, self._labels)
         self._rec.log_poses(k, proposals, chosen=int(choice), outcome=outcome)
         chosen_obj = int(attempt_record.get("chosen_object", -1))
@@ -305,7 +331,7 @@ class RerunObserver:
 
     def on_end(self, record) -> None:
         assert self._rec is not None, "on_end before on_reset"
-        end = int(record["attempts"]) + 1
+        end = self._step + 1
         self._rec.clear_poses(end)
         verdict = "success" if record["success"] else "failure"
         self._rec.log_attempt(

@@ -150,3 +150,30 @@ def test_attempt_descriptions():
     # a step that is not a grasp (e.g. a place) is judged by success / failure_reason
     assert describe_attempt({"success": True}, labels)[0] == "success"
     assert describe_attempt({"success": False, "failure_reason": "unstable"}, labels) == ("failure", "failed: unstable")
+
+
+def test_pick_and_place_recording_has_one_step_per_primitive(tmp_path):
+    """A pick-n-place episode: the place gets its own timeline step and is drawn as place spots."""
+    from test_pickplace_env import two_zone_scene
+
+    from grasp_models.registry import make_place_proposer
+
+    env = gym.make("graspenvs/ClutterPickPlace-v0", num_objects=3, place_objects=2, camera_width=CAM,
+                   camera_height=CAM, render_mode="rgb_array")
+    spec = EpisodeSpec(key="pp/run00", task="pickplace", split="seen", case_id="pp", run=0, seed=0,
+                       scene=two_zone_scene().to_dict())
+    rec = RerunObserver(tmp_path / "rec", env)
+    try:
+        record = run_episode(env, make_proposer("antipodal"), make_policy("oracle"), spec, "oracle", "antipodal",
+                             place_proposer=make_place_proposer(), observer=rec)
+    finally:
+        env.close()
+    assert record["picked"], record  # a lone block: the oracle grasps it
+    steps = len(record["attempt_log"])
+    assert steps == record["attempts"] + 1  # the grasps, then the place
+    data = _read_rrd(rec.last_path)
+    chosen = sorted(a for a, _ in data["/world/poses/chosen"] if a is not None)
+    assert chosen[-1] == steps  # the place has its own step after the last grasp
+    place_batch = next(b for a, b in data["/world/poses/proposed"] if a == steps)
+    names = " ".join(place_batch.schema.names)
+    assert "Points3D" in names and "LineStrips3D" not in names  # place spots, not gripper wireframes
