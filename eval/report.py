@@ -117,7 +117,7 @@ def plot_overview(results: Sequence[ResultSet], path: Path) -> None:
     axes[0].set(xlim=(0, 105), xlabel="success rate (%)", title="success (A² split score)")
     steps = [r.summary["planning_steps_success"] or 0.0 for r in results]
     axes[1].barh(y, steps, color=colours)
-    axes[1].set(xlabel="grasp attempts", title="planning steps (successful episodes)")
+    axes[1].set(xlabel="grasp attempts (a place episode: 1)", title="planning steps (successful episodes)")
     axes[2].barh(y, [_pct(r.summary["grasp_success_rate"]) for r in results], color=colours)
     axes[2].set(xlim=(0, 105), xlabel="attempts that lifted an object (%)", title="grasp success")
     axes[3].barh(y, [_pct(r.summary["declutter_rate"]) for r in results], color=colours)
@@ -126,8 +126,9 @@ def plot_overview(results: Sequence[ResultSet], path: Path) -> None:
               [_pct(r.summary["declutter_rate"]) for r in results]]
     for ax, vals, fmt in zip(axes, values, ["{:.1f}%", "{:.2f}", "{:.1f}%", "{:.1f}%"]):
         for yi, v in zip(y, vals):  # inside the bar's base, clear of the whiskers
-            text = fmt.format(v) if np.isfinite(v) else "n/a"
-            ax.text(ax.get_xlim()[1] * 0.015, yi, text, va="center", fontsize=8, color="white", weight="bold")
+            ok = bool(np.isfinite(v))  # n/a: place results have no grasps (no grasp success, no declutter)
+            ax.text(ax.get_xlim()[1] * 0.015, yi, fmt.format(v) if ok else "n/a (no grasps)", va="center",
+                    fontsize=8, color="white" if ok else "dimgrey", weight="bold")
     axes[0].set_yticks(y, labels)
     axes[0].invert_yaxis()
     for ax in axes:
@@ -234,7 +235,8 @@ def plot_failure_reasons(results: Sequence[ResultSet], path: Path) -> None:
         if not cats:
             ax.text(0.5, 0.5, empty, ha="center", va="center", transform=ax.transAxes, fontsize=11)
             ax.set_yticks([])
-    ax1.set(xlabel="share of all grasp attempts (%); labels = counts", title="Why grasp attempts failed")
+    ax1.set(xlabel="share of all steps (%); labels = counts",
+            title="Why steps failed (grasp attempts; places: unreachable / dropped / relation)")
     ax2.set(xlabel="failed episodes", title="How failed episodes ended")
     ax2.xaxis.get_major_locator().set_params(integer=True)
     if reasons or ends:
