@@ -33,6 +33,7 @@ from eval.metrics import summarise
 from eval.records import EpisodeLog, write_summary
 from eval.rollout import EpisodeSpec, run_job
 from eval.table import print_results
+from graspenvs.cases import OBJECTS_PER_SCENE
 from graspenvs.objects import load_catalogue
 
 TASK_ENV_IDS = {"pick": "graspenvs/ClutterPick-v0", "place": "graspenvs/ClutterPlace-v0",
@@ -66,8 +67,9 @@ def run_eval(args) -> dict[str, Any]:
     out = Path(args.out)
     log = EpisodeLog(out)
     env_kwargs = {"split": args.split, "camera_width": args.camera_size, "camera_height": args.camera_size}
-    if args.episodes is not None and args.num_objects is not None:
-        env_kwargs["num_objects"] = args.num_objects
+    # objects per fresh scene: the flag, else the benchmark's size for this task / split (A²: unseen
+    # scenes are smaller); benchmark cases bring their own objects.
+    env_kwargs["num_objects"] = args.num_objects or OBJECTS_PER_SCENE[(args.task, args.split)]
     cfg = {"env_id": TASK_ENV_IDS[args.task], "env_kwargs": env_kwargs, "policy": args.policy,
            "proposer": args.proposer}
     specs = _episode_specs(args)
@@ -163,7 +165,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=None,
                    help="instead of the benchmark cases, run N fresh random scenes")
     p.add_argument("--num-objects", type=int, default=None,
-                   help="objects per fresh random scene (default: the task's, 15 / place 8 / pick-n-place 15+8)")
+                   help="objects per fresh random scene (default: the benchmark's for the task and split: "
+                        "pick 15 / unseen 10, place 8, pick-n-place 15 + 8 / unseen 10 + 8)")
     p.add_argument("--seed", type=int, default=BENCHMARK_SEED)
     p.add_argument("--camera-size", type=int, default=128, help="camera width = height (pixels)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (one simulator each)")

@@ -75,3 +75,8 @@ def test_same_seed_same_two_zone_scene(pp_env):
 
     (i1, p1), (i2, p2) = snap(), snap()
     assert i1 == i2 and " and " in i1 and np.array_equal(p1, p2)
+
+
+def test_too_many_objects_for_the_split_is_a_clear_error():
+    with pytest.raises(ValueError, match="only 18 objects"):
+        gym.make("graspenvs/ClutterPickPlace-v0", split="unseen", num_objects=15, camera_width=32, camera_height=32)

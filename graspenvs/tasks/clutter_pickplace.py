@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from graspenvs.language import make_pick_instruction
+from graspenvs.objects import load_catalogue
 from graspenvs.scene import ClutterScene
 from graspenvs.tasks.clutter_pick import ClutterPickEnv
 from graspenvs.tasks.placing import PlacingMixin, can_support
@@ -62,10 +63,12 @@ class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
         if place_objects < 1:
             raise ValueError(f"place_objects must be >= 1, got {place_objects}")
         self.place_objects = place_objects
+        split = kwargs.get("split", "seen")
+        available = len(load_catalogue(kwargs.get("object_set", "procedural")).split(split))
+        if num_objects + place_objects > available:  # checked before the constructor's first reset samples
+            raise ValueError(f"num_objects={num_objects} + place_objects={place_objects} but split {split!r} has "
+                             f"only {available} objects (the unseen benchmark uses 10 + 8)")
         super().__init__(*args, num_objects=num_objects, **kwargs)
-        if num_objects + place_objects > len(self.split_specs):
-            raise ValueError(f"{num_objects} + {place_objects} objects but split {self.split!r} has only "
-                             f"{len(self.split_specs)}")
 
     def _sample_specs(self) -> list:
         """Disjoint objects for the two zones; the place zone always has one object that can carry
