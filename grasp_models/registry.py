@@ -11,11 +11,21 @@ def _antipodal(**kwargs: Any):
     return AntipodalProposer(**kwargs)
 
 
-PROPOSERS = {"antipodal": _antipodal}
+def _diffusion(**kwargs: Any):
+    from grasp_models.diffusion.proposer import DiffusionProposer
+
+    return DiffusionProposer(**kwargs)
+
+
+PROPOSERS = {"antipodal": _antipodal, "diffusion": _diffusion}
 
 
 def make_proposer(name: str, **kwargs: Any):
-    """Build a grasp proposer by name (``antipodal``); ``kwargs`` go to its constructor."""
+    """Build a grasp proposer by name (``antipodal``, ``diffusion``); ``kwargs`` go to its constructor.
+
+    ``diffusion`` loads the shipped checkpoint ``grasp_models/checkpoints/diffusion_v1.pt`` unless
+    ``checkpoint=`` names another file.
+    """
     if name not in PROPOSERS:
         raise ValueError(f"unknown proposer {name!r}; choose one of {sorted(PROPOSERS)}")
     return PROPOSERS[name](**kwargs)

@@ -1,0 +1,100 @@
+"""Training samples from the ``data_gen`` scene files: model inputs, anchors, labels, views, graphs.
+
+A :class:`SceneSample` is one random point sample of one scene (several per scene = augmentation).
+Anchor of a grasp = the nearest *object* model point to its TCP (grasps farther than ``MAX_ANCHOR_DIST``
+are dropped). Point labels for graspability / the harmonic field's contacts: 1 within
+``LABEL_RADIUS`` of a positive grasp's TCP, 0 on table points or near only negative TCPs, −1 unknown.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from graspenvs.grasp_set import quat_wxyz_to_matrix
+from grasp_models.diffusion.points import encode_grasps, sample_model_points
+
+MAX_ANCHOR_DIST = 0.03  # m
+LABEL_RADIUS = 0.015    # m
+
+
+@dataclass
+class SceneSample:
+    x: np.ndarray            # (N, 7) float32 model input
+    nbrs: np.ndarray         # (N, k) int64 k-NN graph
+    anchors: np.ndarray      # (G,) int64
+    grasps: np.ndarray       # (G, 10) float32
+    labels: np.ndarray       # (G,) float32 (1 = lifted and held)
+    point_label: np.ndarray  # (N,) int64 in {-1, 0, 1}
+    views: np.ndarray        # (V, N, 4) float32 geometry-only views for the MAE (cameras + fused)
+
+
+def knn_graph(xyz: np.ndarray, k: int) -> np.ndarray:
+    _, idx = cKDTree(xyz).query(xyz, k=k + 1)
+    return idx[:, 1:].astype(np.int64)
+
+
+def geometry(x: np.ndarray) -> np.ndarray:
+    """(…, 4) [xyz, table flag] part of a model input (…, 7)."""
+    return np.concatenate([x[..., :3], x[..., 6:7]], axis=-1)
+
+
+def make_sample(scene: dict[str, np.ndarray], rng: np.random.Generator, cfg: dict) -> SceneSample | None:
+    n_o, n_t = cfg["num_object_points"], cfg["num_table_points"]
+    mp = sample_model_points(scene["points"], scene["rgb"], rng, n_o, n_t)
+    if mp is None:
+        return None
+    x = mp.features()
+    obj = np.flatnonzero(~mp.is_table)
+    tree = cKDTree(mp.xyz[obj])
+    pos = scene["grasp_pos"].astype(np.float64)
+    d, j = tree.query(pos)
+    ok = d <= MAX_ANCHOR_DIST
+    anchors = obj[j[ok]]
+    rot = quat_wxyz_to_matrix(scene["grasp_quat_wxyz"][ok])
+    grasps = encode_grasps(rot, pos[ok], scene["grasp_width"][ok].astype(np.float64), mp.xyz[anchors])
+    labels = (scene["lifted"][ok] >= 0).astype(np.float32)
+    point_label = np.full(len(mp.xyz), -1, dtype=np.int64)
+    full = cKDTree(mp.xyz)
+    for lab in (0, 1):  # positives overwrite negatives
+        sel = pos[(scene["lifted"] >= 0) == bool(lab)]
+        if len(sel):
+            for row in full.query_ball_point(sel, LABEL_RADIUS):
+                point_label[row] = lab
+    point_label[mp.is_table] = 0
+    views = [geometry(x)]
+    cams = scene["camera"]
+    for cam in np.unique(cams):
+        m = cams == cam
+        v = sample_model_points(scene["points"][m], scene["rgb"][m], rng, n_o, n_t)
+        if v is not None:
+            views.append(geometry(v.features()))
+    return SceneSample(x, knn_graph(x[:, :3], cfg["graph_k"]), anchors.astype(np.int64), grasps, labels,
+                       point_label, np.stack(views))
+
+
+def load_scenes(folder: str | Path, limit: int | None = None) -> list[dict[str, np.ndarray]]:
+    files = sorted(Path(folder).glob("scene_*.npz"))
+    if limit is not None:
+        files = files[:limit]
+    if not files:
+        raise FileNotFoundError(f"no scene_*.npz files in {folder}; run python -m grasp_models.diffusion.data_gen")
+    out = []
+    for f in files:
+        with np.load(f) as z:
+            out.append({k: z[k] for k in z.files})
+    return out
+
+
+def make_samples(scenes: list[dict[str, np.ndarray]], cfg: dict, per_scene: int, seed: int) -> list[SceneSample]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for s in scenes:
+        for _ in range(per_scene):
+            smp = make_sample(s, rng, cfg)
+            if smp is not None and len(smp.anchors):
+                out.append(smp)
+    return out

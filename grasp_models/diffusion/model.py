@@ -1,0 +1,201 @@
+"""The whole split-latent hierarchical diffusion grasp model, with the ablation switches.
+
+Latent hierarchy (dimensions from ``config.json``):
+
+* h_fixed (128-D, + 32 SA2 tokens): :class:`~.encoder.PointEncoder`, MAE-pre-trained, frozen.
+* c (32-D): :class:`~.encoder.ColourEncoder` over the points' RGB.
+* h_diffused (32-D): :class:`~.gcd.GlobalConditionalDiffusion` conditioned on [h_fixed, c].
+* h_G = [h_fixed; h_diffused]; per-point features f_p (64-D) from the interpolated SA1 features + input.
+* h_L (32-D) per anchor point: :class:`~.lcd.LocalConditionalDiffusion` (prior) / VAE posterior.
+* h'_L = h_L + λ_h W ∇Φ: :class:`~.harmonic.HarmonicGraspField`.
+* grasp + quality per anchor: :class:`~.vae.GraspVAE` decoder; graspability per point: a head on [f_p, h_G].
+
+Ablations (``latent_mode``, ``use_lcd``, ``use_hgf``):
+
+============== ==============================================================================
+split          (default) h_G = [h_fixed; h_diffused]; LCD attends to SA2 tokens + h_G tokens
+single         no split: one diffused global latent of size fixed+diffused (target Gaussian from
+               [h_fixed, c]); no deterministic path — LCD attends to its tokens only
+fixed_only     no GCD: h_G = h_fixed
+diffused_only  h_G = h_diffused (h_fixed only conditions the GCD)
+use_lcd=False  h_L ~ N(0, I) at inference, VAE KL towards N(0, I)
+use_hgf=False  h'_L = h_L, no harmonic loss
+============== ==============================================================================
+
+Total loss L_GCD + 0.8 L_LCD + 1.0 L_harm + 0.5 L_ELBO (weights in ``config.json``). The graspability
+BCE is counted in L_ELBO (it is the per-point quality output).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from grasp_models.diffusion.ddpm import mlp
+from grasp_models.diffusion.encoder import ColourEncoder, PointEncoder
+from grasp_models.diffusion.gcd import GlobalConditionalDiffusion
+from grasp_models.diffusion.harmonic import HarmonicGraspField
+from grasp_models.diffusion.lcd import LocalConditionalDiffusion
+from grasp_models.diffusion.points import gather
+from grasp_models.diffusion.vae import GraspVAE
+
+LATENT_MODES = ("split", "single", "fixed_only", "diffused_only")
+
+
+def _tensor_gen(seed: int) -> torch.Generator:
+    g = torch.Generator()
+    g.manual_seed(int(seed))
+    return g
+
+
+class DiffusionGraspModel(nn.Module):
+    """See the module docstring. ``config`` is the dict of ``config.json``."""
+
+    def __init__(self, config: dict[str, Any]) -> None:
+        super().__init__()
+        cfg = self.config = dict(config)
+        if cfg["latent_mode"] not in LATENT_MODES:
+            raise ValueError(f"latent_mode must be one of {LATENT_MODES}, got {cfg['latent_mode']!r}")
+        self.mode = cfg["latent_mode"]
+        self.use_lcd, self.use_hgf = bool(cfg["use_lcd"]), bool(cfg["use_hgf"])
+        self.encoder = PointEncoder(cfg["patches"], cfg["tokens"], cfg["k1"], cfg["k2"], cfg["patch_dim"],
+                                    cfg["token_dim"], cfg["fixed_dim"])
+        self.colour = ColourEncoder(cfg["colour_dim"])
+        pd, H = cfg["point_dim"], cfg["lcd_hidden"]
+        self.point_head = mlp(cfg["patch_dim"] + 7, 96, pd)
+        cond_dim = cfg["fixed_dim"] + cfg["colour_dim"]
+        self.global_dim = {"split": cfg["fixed_dim"] + cfg["diffused_dim"],
+                           "single": cfg["fixed_dim"] + cfg["diffused_dim"],
+                           "fixed_only": cfg["fixed_dim"], "diffused_only": cfg["diffused_dim"]}[self.mode]
+        gcd_dim = self.global_dim if self.mode == "single" else cfg["diffused_dim"]
+        self.gcd = None if self.mode == "fixed_only" else GlobalConditionalDiffusion(
+            cond_dim, gcd_dim, cfg["diffusion_steps"], cfg["gcd_kl_weight"], cfg["gcd_hidden"], cfg["gcd_depth"])
+        self.n_global_tokens = cfg["global_tokens"]
+        self.token_proj = nn.Linear(cfg["token_dim"] + 3, H)
+        self.global_token_proj = nn.Linear(self.global_dim, self.n_global_tokens * H)
+        self.lcd = LocalConditionalDiffusion(cfg["local_dim"], pd, cfg["diffusion_steps"], H, cfg["lcd_depth"])
+        self.hgf = HarmonicGraspField(pd, cfg["local_dim"], cfg["lambda_h"], cfg["gamma"])
+        self.vae = GraspVAE(cfg["local_dim"], pd, self.global_dim, cfg["vae_hidden"])
+        self.grasp_head = mlp(pd + self.global_dim, 96, 1)
+
+    # ------------------------------------------------------------------ shared pieces
+    def frozen_features(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Outputs of the frozen encoder for model inputs x (B, N, 7) (xyz, rgb, table flag)."""
+        with torch.no_grad():
+            geo = torch.cat([x[..., :3], x[..., 6:7]], dim=-1)
+            out = self.encoder(geo, per_point=True)
+        return {"point_interp": out["point_feat"], "tokens": out["tokens"], "tok_xyz": out["tok_xyz"],
+                "h_fixed": out["h_fixed"]}
+
+    def _global(self, x, feats, gen, training: bool, noise: torch.Tensor | None = None, steps: int = 5):
+        """(h_G, f_all, L_GCD)."""
+        is_table = x[..., 6] > 0.5
+        f_all = self.point_head(torch.cat([feats["point_interp"], x], dim=-1))
+        c = self.colour(x[..., 3:6], is_table)
+        h_fixed = feats["h_fixed"]
+        cond = torch.cat([h_fixed, c], dim=-1)
+        l_gcd = torch.zeros(())
+        if self.gcd is None:
+            return h_fixed, f_all, l_gcd
+        if training:
+            z, l_gcd = self.gcd.training_sample(cond, gen)
+        else:
+            z = self.gcd.sample(cond, noise, steps)
+        h_g = torch.cat([h_fixed, z], dim=-1) if self.mode == "split" else z
+        return h_g, f_all, l_gcd
+
+    def _tokens(self, feats, h_g: torch.Tensor) -> torch.Tensor:
+        B = h_g.shape[0]
+        g_tok = self.global_token_proj(h_g).view(B, self.n_global_tokens, -1)
+        if self.mode in ("split", "fixed_only"):
+            s_tok = self.token_proj(torch.cat([feats["tokens"], feats["tok_xyz"]], dim=-1))
+            return torch.cat([s_tok, g_tok], dim=1)
+        return g_tok
+
+    def _shift(self, h_local, phi, x, nbrs, anchors):
+        if not self.use_hgf:
+            return h_local
+        grad = self.hgf.gradient(phi, x[..., :3], nbrs, anchors)
+        return self.hgf.shift(h_local, grad)
+
+    # ------------------------------------------------------------------ training
+    def loss(self, batch: dict[str, torch.Tensor], gen: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Stage-2 losses for a batch (see :mod:`.train` for the keys). Returns the terms and ``total``."""
+        cfg = self.config
+        x, feats = batch["x"], batch["feats"]
+        anchors, gvec, label, gmask = batch["anchors"], batch["grasps"], batch["labels"], batch["grasp_mask"]
+        point_label, nbrs = batch["point_label"], batch["nbrs"]
+        B, G = anchors.shape
+        h_g, f_all, l_gcd = self._global(x, feats, gen, training=True)
+        tokens = self._tokens(feats, h_g)
+        f_anc = gather(f_all, anchors)
+        hg_rep = h_g[:, None].expand(B, G, -1)
+        mu, log_sigma = self.vae.encode(gvec, f_anc, hg_rep)
+        h_local = mu + log_sigma.exp() * torch.randn(mu.shape, generator=gen)
+        wmask = gmask.float()
+
+        def masked(v):
+            return (v * wmask).sum() / wmask.sum().clamp(min=1.0)
+
+        if self.use_lcd:
+            l_lcd = self.lcd.loss(h_local, f_anc, tokens, wmask, gen)
+            kl = cfg["kl_weight"] * masked(self.vae.neg_entropy(log_sigma)) \
+                + cfg["kl_std_weight"] * masked(self.vae.kl_standard(mu, log_sigma))
+        else:
+            l_lcd = torch.zeros(())
+            kl = cfg["kl_weight"] * masked(self.vae.kl_standard(mu, log_sigma))
+        is_table = x[..., 6] > 0.5
+        phi = self.hgf.potential(f_all)
+        h_shift = self._shift(h_local, phi, x, nbrs, anchors)
+        if self.use_hgf:
+            contact = point_label == 1
+            l_harm = self.hgf.loss(phi, nbrs, contact.float(), is_table | contact, h_local, h_shift, wmask)
+        else:
+            l_harm = torch.zeros(())
+        pred, q_logit = self.vae.decode(h_shift, f_anc, hg_rep)
+        recon = masked(self.vae.reconstruction(pred, gvec))
+        l_quality = masked(F.binary_cross_entropy_with_logits(q_logit, label, reduction="none"))
+        g_logit = self.grasp_head(torch.cat([f_all, h_g[:, None].expand(-1, f_all.shape[1], -1)], dim=-1))[..., 0]
+        known = (point_label >= 0).float()
+        l_graspable = (F.binary_cross_entropy_with_logits(g_logit, (point_label == 1).float(), reduction="none")
+                       * known).sum() / known.sum().clamp(min=1.0)
+        l_elbo = recon + l_quality + kl + l_graspable
+        w = cfg["loss_weights"]
+        total = w["gcd"] * l_gcd + w["lcd"] * l_lcd + w["harm"] * l_harm + w["elbo"] * l_elbo
+        return {"total": total, "gcd": l_gcd.detach(), "lcd": l_lcd.detach(), "harm": l_harm.detach(),
+                "elbo": l_elbo.detach(), "recon": recon.detach(), "quality": l_quality.detach(),
+                "graspable": l_graspable.detach(), "kl": kl.detach()}
+
+    # ------------------------------------------------------------------ inference
+    @torch.no_grad()
+    def sample(self, x: torch.Tensor, nbrs: torch.Tensor, seed: int, anchor_choice) -> dict[str, torch.Tensor]:
+        """Grasps for ONE scene x (1, N, 7).
+
+        ``anchor_choice(graspability (N,) numpy, is_table (N,) numpy) -> (M,) numpy indices`` picks the
+        anchor points (the proposer draws them from its rng). Returns ``anchors`` (M·S,), ``grasps``
+        (M·S, 10) vectors, ``quality`` (M·S,) probabilities, ``graspability`` (N,).
+        """
+        inf = self.config["inference"]
+        gen = _tensor_gen(seed)
+        feats = self.frozen_features(x)
+        noise = None
+        if self.gcd is not None:
+            noise = torch.randn(1, self.gcd.latent_dim, generator=gen)
+        h_g, f_all, _ = self._global(x, feats, gen, training=False, noise=noise, steps=inf["ddim_steps_global"])
+        g_prob = torch.sigmoid(self.grasp_head(torch.cat([f_all, h_g[:, None].expand(-1, f_all.shape[1], -1)],
+                                                         dim=-1))[0, :, 0])
+        anchors = torch.as_tensor(anchor_choice(g_prob.numpy(), (x[0, :, 6] > 0.5).numpy()), dtype=torch.long)
+        S = int(inf["samples_per_anchor"])
+        anchors = anchors.repeat_interleave(S)[None]  # (1, M·S)
+        tokens = self._tokens(feats, h_g)
+        f_anc = gather(f_all, anchors)
+        z0 = torch.randn(1, anchors.shape[1], self.config["local_dim"], generator=gen)
+        h_local = self.lcd.sample(f_anc, tokens, z0, inf["ddim_steps_local"]) if self.use_lcd else z0
+        phi = self.hgf.potential(f_all)
+        h_shift = self._shift(h_local, phi, x, nbrs, anchors)
+        pred, q_logit = self.vae.decode(h_shift, f_anc, h_g[:, None].expand(1, anchors.shape[1], -1))
+        return {"anchors": anchors[0], "grasps": pred[0], "quality": torch.sigmoid(q_logit[0]),
+                "graspability": g_prob}

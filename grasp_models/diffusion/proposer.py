@@ -1,0 +1,191 @@
+"""DiffusionProposer: the trained split-latent diffusion model behind the common proposer interface.
+
+``propose`` (world frame, metres, quaternions wxyz, TCP +z approach / +y closing as in
+:mod:`graspenvs.grasp_set`):
+
+1. sample the model input (768 object + 256 table points, :func:`.points.sample_model_points`) with ``rng``;
+2. encode (frozen h_fixed), DDIM-sample h_diffused (5 steps), predict per-point graspability;
+3. draw ``num_anchors`` anchors among the object points with probability ∝ graspability² (``rng``);
+4. DDIM-sample ``samples_per_anchor`` local latents per anchor (5 steps), shift them by the harmonic
+   field, decode a grasp + quality each;
+5. keep grasps inside the action box, with the hand above the table, no cloud point inside the
+   :class:`~grasp_models.panda_hand.PandaHandModel` boxes and ≥ ``min_points_in_grasp`` object points
+   between the pads; greedy NMS; the top ``num_grasps`` by predicted quality.
+
+All randomness flows from ``rng`` (one seed for torch is drawn from it), so the same inputs and rng
+give the same GraspSet, and different rngs give different sets.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from grasp_models.diffusion.checkpoint import load_checkpoint
+from grasp_models.diffusion.dataset import knn_graph
+from grasp_models.diffusion.points import TABLE_EPS, TABLE_Z, decode_grasps, sample_model_points
+from grasp_models.panda_hand import PandaHandModel
+from grasp_models.pointcloud import validate_points, voxel_downsample
+from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
+from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
+
+
+class DiffusionProposer:
+    """Grasp proposals sampled from the diffusion grasp model.
+
+    Args:
+        checkpoint: model file (default: the shipped ``grasp_models/checkpoints/diffusion_v1.pt``).
+        num_grasps: K, the most grasps returned.
+        num_anchors, samples_per_anchor, ddim_steps_global, ddim_steps_local: sampling budget
+            (default: the checkpoint config's ``inference`` block).
+        voxel_size: metres, downsampling of the collision cloud.
+        collision_padding: metres added around the hand boxes for the collision test.
+        min_points_in_grasp: object points required between the pads.
+        table_clearance: every hand box must stay this far (m) above the table.
+        nms_distance, nms_angle_deg: two grasps closer than both are duplicates.
+        seed: seed of the default rng (used when ``propose`` gets none).
+        threads: torch intra-op threads while proposing (None leaves torch's setting alone).
+    """
+
+    def __init__(self, checkpoint: str | Path | None = None, num_grasps: int = 64, *,
+                 num_anchors: int | None = None, samples_per_anchor: int | None = None,
+                 ddim_steps_global: int | None = None, ddim_steps_local: int | None = None,
+                 voxel_size: float = 0.004, collision_padding: float = 0.003, min_points_in_grasp: int = 3,
+                 table_clearance: float = 0.002, nms_distance: float = 0.01, nms_angle_deg: float = 20.0,
+                 seed: int = 0, threads: int | None = None) -> None:
+        if num_grasps < 1:
+            raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
+        self.model, self.meta = load_checkpoint(checkpoint)
+        inf = dict(self.model.config["inference"])
+        for k, v in (("num_anchors", num_anchors), ("samples_per_anchor", samples_per_anchor),
+                     ("ddim_steps_global", ddim_steps_global), ("ddim_steps_local", ddim_steps_local)):
+            if v is not None:
+                if int(v) < 1:
+                    raise ValueError(f"{k} must be ≥ 1, got {v}")
+                inf[k] = int(v)
+        self.model.config["inference"] = inf
+        self.num_grasps = int(num_grasps)
+        self.voxel_size = float(voxel_size)
+        self.hand = PandaHandModel(include_wrist=True, padding=float(collision_padding))
+        self.min_points_in_grasp = int(min_points_in_grasp)
+        self.table_clearance = float(table_clearance)
+        self.nms_distance = float(nms_distance)
+        self.nms_cos = float(np.cos(np.deg2rad(nms_angle_deg)))
+        self.seed = int(seed)
+        self.threads = threads
+
+    def propose(self, points: np.ndarray, normals: np.ndarray | None = None,
+                segmentation: np.ndarray | None = None, rng: np.random.Generator | None = None,
+                colors: np.ndarray | None = None) -> GraspSet:
+        """Up to ``num_grasps`` grasps for a world-frame cloud, sorted by predicted quality (descending).
+
+        Args:
+            points: (N, 3) world points, metres (table points included).
+            normals: unused (the model needs none); accepted for the shared proposer signature.
+            segmentation: optional (N,) int object ids (−1 = not an object); only used for ``object_ids``.
+            rng: random generator; default ``np.random.default_rng(self.seed)``.
+            colors: optional (N, 3) uint8 RGB per point (the colour condition c; mid-grey when None).
+
+        Returns:
+            A :class:`GraspSet` with scores = predicted lift-and-hold probability; ``object_ids`` = the
+            majority segmentation id of the object points between the pads (−1 without a segmentation).
+        """
+        pts = validate_points(points)
+        if segmentation is not None:
+            segmentation = np.asarray(segmentation)
+            if segmentation.shape != (len(pts),):
+                raise ValueError(f"segmentation must have shape ({len(pts)},), got {segmentation.shape}")
+            segmentation = segmentation.astype(np.int64)
+        if colors is not None:
+            colors = np.asarray(colors)
+            if colors.shape != (len(pts), 3):
+                raise ValueError(f"colors must have shape ({len(pts)}, 3), got {colors.shape}")
+        rng = np.random.default_rng(self.seed) if rng is None else rng
+        cfg = self.model.config
+        mp = sample_model_points(pts, colors, rng, cfg["num_object_points"], cfg["num_table_points"])
+        if mp is None:
+            return GraspSet.empty()
+        x = torch.from_numpy(mp.features())[None]
+        nbrs = torch.from_numpy(knn_graph(x[0, :, :3].numpy(), cfg["graph_k"]))[None]
+        torch_seed = int(rng.integers(0, 2**62))
+        m = cfg["inference"]["num_anchors"]
+
+        def choose(graspability: np.ndarray, is_table: np.ndarray) -> np.ndarray:
+            obj = np.flatnonzero(~is_table)
+            w = graspability[obj] ** 2 + 1e-9
+            return obj[rng.choice(len(obj), size=min(m, len(obj)), replace=False, p=w / w.sum())]
+
+        prev = torch.get_num_threads()
+        if self.threads is not None:
+            torch.set_num_threads(self.threads)
+        try:
+            out = self.model.sample(x, nbrs, torch_seed, choose)
+        finally:
+            if self.threads is not None:
+                torch.set_num_threads(prev)
+        rot, off, width = decode_grasps(out["grasps"])
+        anchors = out["anchors"].numpy()
+        rot = rot.double().numpy()
+        pos = mp.xyz[anchors] + off.double().numpy()
+        width = np.clip(width.double().numpy(), 0.01, PANDA_MAX_WIDTH)
+        score = out["quality"].double().numpy()
+        keep = self._filter(pts, segmentation, pos, rot, width)
+        pos, rot, width, score = pos[keep], rot[keep], width[keep], score[keep]
+        sel = self._nms(pos, rot, score)
+        pos, rot, width, score = pos[sel], rot[sel], width[sel], score[sel]
+        ids = self._object_ids(pts, segmentation, pos, rot, width)
+        return GraspSet.from_matrices(pos, rot, width, score, ids)
+
+    # ------------------------------------------------------------------ filters
+    def _filter(self, pts, seg, pos, rot, width) -> np.ndarray:
+        """Indices of grasps inside the action box, above the table, collision-free, with support."""
+        ok = np.all((pos >= WORKSPACE_LOW) & (pos <= WORKSPACE_HIGH), axis=1)
+        ok &= self.hand.min_world_z(pos, rot, width) >= TABLE_Z + self.table_clearance
+        above = pts[:, 2] >= TABLE_Z + TABLE_EPS
+        P, _, _ = voxel_downsample(pts[above], self.voxel_size)
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0 or len(P) == 0:
+            return idx
+        good = []
+        reach = 0.25  # m: farther points cannot touch the hand (wrist box ≤ 0.2 m from the TCP)
+        for i in idx:
+            near = P[np.sum((P - pos[i]) ** 2, axis=1) < reach * reach]
+            local = (near - pos[i]) @ rot[i]
+            if self.hand.collision_mask(local, width[i]).any():
+                continue
+            if PandaHandModel.closing_region_mask(local, width[i]).sum() < self.min_points_in_grasp:
+                continue
+            good.append(i)
+        return np.asarray(good, dtype=np.int64)
+
+    def _nms(self, pos, rot, score) -> np.ndarray:
+        order = np.argsort(-score, kind="stable")
+        kept: list[int] = []
+        for i in order:
+            if len(kept) >= self.num_grasps:
+                break
+            if kept:
+                k = np.asarray(kept)
+                close = np.sum((pos[k] - pos[i]) ** 2, axis=1) < self.nms_distance ** 2
+                same = close & (rot[k, :, 2] @ rot[i, :, 2] >= self.nms_cos) \
+                    & (np.abs(rot[k, :, 1] @ rot[i, :, 1]) >= self.nms_cos)
+                if same.any():
+                    continue
+            kept.append(int(i))
+        return np.asarray(kept, dtype=np.int64)
+
+    @staticmethod
+    def _object_ids(pts, seg, pos, rot, width) -> np.ndarray:
+        out = np.full(len(pos), -1, dtype=np.int64)
+        if seg is None:
+            return out
+        obj = seg >= 0
+        P, L = pts[obj], seg[obj]
+        for i in range(len(pos)):
+            m = PandaHandModel.closing_region_mask((P - pos[i]) @ rot[i], width[i])
+            if m.any():
+                vals, cnt = np.unique(L[m], return_counts=True)
+                out[i] = int(vals[np.argmax(cnt)])
+        return out

@@ -1,0 +1,191 @@
+"""The diffusion grasp model: tiny training, checkpoint errors, proposer on a real observation, labelling."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from grasp_models.diffusion.checkpoint import DEFAULT_CHECKPOINT, VERSION, load_checkpoint, save_checkpoint
+from grasp_models.diffusion.dataset import make_samples
+from grasp_models.diffusion.model import DiffusionGraspModel
+from grasp_models.diffusion.train import load_config, train
+from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
+
+FIXTURE = Path(__file__).with_name("data") / "diffusion_scene.npz"
+# A much smaller model than config.json, so the tiny run takes seconds.
+TINY = dict(num_object_points=192, num_table_points=64, patches=32, tokens=8, k1=12, k2=4, patch_dim=32,
+            token_dim=48, fixed_dim=48, colour_dim=16, diffused_dim=16, local_dim=16, point_dim=32,
+            gcd_hidden=64, gcd_depth=2, lcd_hidden=48, lcd_depth=1, vae_hidden=64)
+
+
+def _fixture_scene() -> dict[str, np.ndarray]:
+    with np.load(FIXTURE) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One torch thread: on a shared 2-core machine, 2 threads per process oversubscribe and run ~10× slower."""
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)
+
+
+@pytest.fixture(scope="module")
+def tiny_run():
+    torch.manual_seed(0)
+    cfg = load_config(**TINY)
+    samples = make_samples([_fixture_scene()], cfg, per_scene=6, seed=0)
+    log: list[dict] = []
+    model, summary = train(samples, cfg, mae_steps=40, steps=80, batch=6, grasps=24, seed=0,
+                           log=log.append, log_every=1)
+    return model, summary, log
+
+
+def test_tiny_training_losses_finite_and_decreasing(tiny_run):
+    _, summary, log = tiny_run
+    mae = [r for r in log if r["stage"] == "mae"]
+    diff = [r for r in log if r["stage"] == "diffusion"]
+    assert len(mae) == 40 and len(diff) == 80
+    for r in diff:
+        assert all(np.isfinite(r[k]) for k in ("total", "gcd", "lcd", "harm", "elbo"))
+    assert all(np.isfinite(r["chamfer"]) and np.isfinite(r["contrastive"]) for r in mae)
+
+    def mean(rows, key, sl):
+        return float(np.mean([r[key] for r in rows[sl]]))
+
+    assert mean(mae, "chamfer", slice(-10, None)) < mean(mae, "chamfer", slice(0, 10))
+    assert mean(diff, "total", slice(-15, None)) < 0.9 * mean(diff, "total", slice(0, 15))
+    assert mean(diff, "recon", slice(-15, None)) < mean(diff, "recon", slice(0, 15))
+    assert summary["steps"] == 80 and summary["mae_steps"] == 40
+
+
+def test_encoder_frozen_after_pretraining(tiny_run):
+    model, _, _ = tiny_run
+    assert not any(p.requires_grad for p in model.encoder.parameters())
+    assert all(p.requires_grad for p in model.gcd.parameters())
+
+
+@pytest.mark.parametrize("mode,lcd,hgf", [("single", True, True), ("fixed_only", True, False),
+                                          ("diffused_only", False, True)])
+def test_ablation_switches_train(mode, lcd, hgf):
+    cfg = load_config(**TINY, latent_mode=mode, use_lcd=lcd, use_hgf=hgf)
+    samples = make_samples([_fixture_scene()], cfg, per_scene=2, seed=1)
+    model, summary = train(samples, cfg, mae_steps=2, steps=3, batch=2, grasps=8, seed=0)
+    assert np.isfinite(summary["final_losses"]["total"])
+    assert (model.gcd is None) == (mode == "fixed_only")
+    if not hgf:
+        assert summary["final_losses"]["harm"] == 0.0
+    if not lcd:
+        assert summary["final_losses"]["lcd"] == 0.0
+
+
+def test_checkpoint_roundtrip_and_clear_errors(tiny_run, tmp_path):
+    model, summary, _ = tiny_run
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, model, {"note": "tiny"})
+    loaded, meta = load_checkpoint(path)
+    assert meta["note"] == "tiny"
+    for (k, a), (_, b) in zip(model.state_dict().items(), loaded.state_dict().items()):
+        assert torch.equal(a, b), k
+
+    with pytest.raises(FileNotFoundError, match="regenerate"):
+        load_checkpoint(tmp_path / "missing.pt")
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(path.read_bytes()[: 2000])
+    with pytest.raises(RuntimeError, match="corrupt"):
+        load_checkpoint(truncated)
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(RuntimeError, match="corrupt"):
+        load_checkpoint(garbage)
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    with pytest.raises(ValueError, match="not a diffusion grasp checkpoint"):
+        load_checkpoint(other)
+    payload = torch.load(path, weights_only=True)
+    payload["version"] = VERSION + 1
+    torch.save(payload, tmp_path / "future.pt")
+    with pytest.raises(ValueError, match="format version"):
+        load_checkpoint(tmp_path / "future.pt")
+    payload = torch.load(path, weights_only=True)
+    name = next(iter(payload["state_dict"]))
+    payload["state_dict"][name] = payload["state_dict"][name] + 1.0
+    torch.save(payload, tmp_path / "edited.pt")
+    with pytest.raises(RuntimeError, match="SHA-256"):
+        load_checkpoint(tmp_path / "edited.pt")
+
+
+def test_shipped_checkpoint_is_small_and_loads():
+    assert DEFAULT_CHECKPOINT.stat().st_size <= 20e6
+    model, meta = load_checkpoint()
+    assert isinstance(model, DiffusionGraspModel)
+    assert meta["steps"] > 0 and meta["data"]["split"] == "seen"
+
+
+@pytest.fixture(scope="module")
+def observation(small_env):
+    obs, _ = small_env.reset(seed=11)
+    v = obs["valid"] > 0
+    return obs["points"][v], obs["segmentation"][v], obs["rgb"][v], len(small_env.unwrapped.objects)
+
+
+def _propose(proposer, observation, seed):
+    pts, seg, rgb, _ = observation
+    return proposer.propose(pts, segmentation=seg, rng=np.random.default_rng(seed), colors=rgb)
+
+
+@pytest.fixture(scope="module")
+def proposer():
+    from grasp_models.registry import make_proposer
+
+    return make_proposer("diffusion", num_grasps=32)
+
+
+def test_proposer_valid_graspset_on_env_observation(proposer, observation):
+    g = _propose(proposer, observation, 0)
+    n_obj = observation[3]
+    assert 0 < len(g) <= 32
+    assert g.positions.shape == (len(g), 3) and g.quats_wxyz.shape == (len(g), 4)
+    for arr in (g.positions, g.quats_wxyz, g.widths, g.scores):
+        assert np.all(np.isfinite(arr))
+    np.testing.assert_allclose(np.linalg.norm(g.quats_wxyz, axis=1), 1.0, atol=1e-6)
+    assert np.all(g.positions >= WORKSPACE_LOW) and np.all(g.positions <= WORKSPACE_HIGH)
+    assert np.all((g.widths > 0) & (g.widths <= 0.08))
+    assert np.all(np.diff(g.scores) <= 0) and np.all((g.scores >= 0) & (g.scores <= 1))
+    assert np.all((g.object_ids >= -1) & (g.object_ids < n_obj)) and np.any(g.object_ids >= 0)
+    # The hand boxes hold no object point (the proposer's own collision filter, re-checked densely).
+    from grasp_models.panda_hand import PandaHandModel
+
+    pts = observation[0]
+    hits = PandaHandModel(include_wrist=True).count_collisions(pts[pts[:, 2] > 0.008], g.positions, g.rotations,
+                                                               g.widths)
+    assert np.mean(hits == 0) >= 0.9
+
+
+def test_proposer_deterministic_given_rng_and_diverse_across_rngs(proposer, observation):
+    a, b, c = (_propose(proposer, observation, s) for s in (3, 3, 4))
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.quats_wxyz, b.quats_wxyz)
+    np.testing.assert_array_equal(a.scores, b.scores)
+    assert len(a) != len(c) or not np.allclose(a.positions, c.positions)
+
+
+def test_restored_state_reproduces_grasp_outcomes(small_env):
+    from grasp_models.antipodal import AntipodalProposer
+    from grasp_models.diffusion.data_gen import label_grasps
+
+    obs, _ = small_env.reset(seed=4)
+    base = small_env.unwrapped
+    v = obs["valid"] > 0
+    grasps = AntipodalProposer(num_grasps=8).propose(obs["points"][v], segmentation=obs["segmentation"][v])[:4]
+    state = base.get_state_dict()
+    first = label_grasps(base, state, grasps)
+    second = label_grasps(base, state, grasps)
+    np.testing.assert_array_equal(first[0], second[0])
+    np.testing.assert_array_equal(first[1], second[1])
+    assert (first[0] >= 0).any()  # at least one lift, so the test is not vacuous
