@@ -100,7 +100,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--task", choices=sorted(TASK_ENV_IDS), default="pick")
     p.add_argument("--split", choices=["seen", "unseen"], default="seen")
     p.add_argument("--policy", choices=["oracle", "random", "top_score"], default="oracle")
-    p.add_argument("--proposer", choices=["antipodal"], default="antipodal", help="grasp proposer")
+    p.add_argument("--proposer", choices=["antipodal", "diffusion"], default="antipodal", help="grasp proposer")
     p.add_argument("--runs", type=int, default=15, help="runs per benchmark case (A²: 15)")
     p.add_argument("--max-cases", type=int, default=None, help="evaluate only the first N cases")
     p.add_argument("--episodes", type=int, default=None,

@@ -16,9 +16,9 @@ from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
 
 FIXTURE = Path(__file__).with_name("data") / "diffusion_scene.npz"
 # A much smaller model than config.json, so the tiny run takes seconds.
-TINY = dict(num_object_points=192, num_table_points=64, patches=32, tokens=8, k1=12, k2=4, patch_dim=32,
-            token_dim=48, fixed_dim=48, colour_dim=16, diffused_dim=16, local_dim=16, point_dim=32,
-            gcd_hidden=64, gcd_depth=2, lcd_hidden=48, lcd_depth=1, vae_hidden=64)
+TINY = {"num_object_points": 192, "num_table_points": 64, "patches": 32, "tokens": 8, "k1": 12, "k2": 4,
+        "patch_dim": 32, "token_dim": 48, "fixed_dim": 48, "colour_dim": 16, "diffused_dim": 16, "local_dim": 16,
+        "point_dim": 32, "gcd_hidden": 64, "gcd_depth": 2, "lcd_hidden": 48, "lcd_depth": 1, "vae_hidden": 64}
 
 
 def _fixture_scene() -> dict[str, np.ndarray]:
@@ -85,7 +85,7 @@ def test_ablation_switches_train(mode, lcd, hgf):
 
 
 def test_checkpoint_roundtrip_and_clear_errors(tiny_run, tmp_path):
-    model, summary, _ = tiny_run
+    model, _, _ = tiny_run
     path = tmp_path / "m.pt"
     save_checkpoint(path, model, {"note": "tiny"})
     loaded, meta = load_checkpoint(path)

@@ -161,6 +161,12 @@ def generate_scene(env, proposer, seed: int, num_antipodal: int = 32, num_pertur
     }
 
 
+def _file_stats(d, seed: int) -> dict:
+    return {"seed": int(seed), "grasps": len(d["lifted"]), "positives": int((d["lifted"] >= 0).sum()),
+            "failures": np.bincount(d["failure"], minlength=len(FAILURE_CODES)).tolist(),
+            "gen_time_s": float(d["gen_time_s"])}
+
+
 def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
     wid, seeds, out, kw = args
     import torch
@@ -185,9 +191,7 @@ def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
             np.savez_compressed(path, **d)
             print(f"[w{wid}] scene {s}: {len(d['lifted'])} grasps, {(d['lifted'] >= 0).mean():.2f} positive, "
                   f"{time.perf_counter() - t0:.1f} s", flush=True)
-        stats.append({"seed": int(s), "grasps": int(len(d["lifted"])), "positives": int((d["lifted"] >= 0).sum()),
-                      "failures": np.bincount(d["failure"], minlength=len(FAILURE_CODES)).tolist(),
-                      "gen_time_s": float(d["gen_time_s"])})
+        stats.append(_file_stats(d, s))
     env.close()
     return stats
 
@@ -202,6 +206,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--num-antipodal", type=int, default=32)
     ap.add_argument("--num-perturbed", type=int, default=24)
     ap.add_argument("--num-random", type=int, default=16)
+    ap.add_argument("--summarise", action="store_true",
+                    help="only write summary.json for the scene files already in --out (e.g. after a stopped run)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -210,7 +216,9 @@ def main(argv: list[str] | None = None) -> None:
           "num_perturbed": args.num_perturbed, "num_random": args.num_random}
     chunks = [(w, seeds[w:: args.workers], str(out), kw) for w in range(args.workers)]
     t0 = time.perf_counter()
-    if args.workers == 1:
+    if args.summarise:
+        stats = [_file_stats(np.load(f), int(np.load(f)["seed"])) for f in sorted(out.glob("scene_*.npz"))]
+    elif args.workers == 1:
         stats = _worker(chunks[0])
     else:
         with mp.get_context("forkserver").Pool(args.workers) as pool:
@@ -220,7 +228,7 @@ def main(argv: list[str] | None = None) -> None:
     n_p = sum(s["positives"] for s in stats)
     fails = np.sum([s["failures"] for s in stats], axis=0).tolist()
     summary = {"scenes": len(stats), "grasps": n_g, "positives": n_p, "positive_rate": n_p / max(n_g, 1),
-               "failure_counts": dict(zip(FAILURE_CODES, fails)), "wall_time_s": round(wall, 1),
+               "failure_counts": dict(zip(FAILURE_CODES, fails)), "wall_time_s": None if args.summarise else round(wall, 1),
                "scene_time_s_sum": round(sum(s["gen_time_s"] for s in stats), 1),
                "workers": args.workers, "seed": args.seed, "split": "seen", **kw}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

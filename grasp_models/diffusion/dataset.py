@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from graspenvs.grasp_set import quat_wxyz_to_matrix
 from grasp_models.diffusion.points import encode_grasps, sample_model_points
+from graspenvs.grasp_set import quat_wxyz_to_matrix
 
 MAX_ANCHOR_DIST = 0.03  # m
 LABEL_RADIUS = 0.015    # m

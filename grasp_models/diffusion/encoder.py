@@ -129,7 +129,7 @@ class MultiViewMAE(nn.Module):
         enc = self.encoder
         centres = enc.patchify(x)
         B, P, _ = centres.shape
-        n_mask = int(round(mask_ratio * P))
+        n_mask = round(mask_ratio * P)
         perm = torch.argsort(torch.rand(B, P, generator=gen), dim=1)
         vis_idx, mask_idx = perm[:, n_mask:], perm[:, :n_mask]
         out = enc.encode_patches(x, gather(centres, vis_idx))

@@ -79,7 +79,11 @@ class DiffusionGraspModel(nn.Module):
         self.lcd = LocalConditionalDiffusion(cfg["local_dim"], pd, cfg["diffusion_steps"], H, cfg["lcd_depth"])
         self.hgf = HarmonicGraspField(pd, cfg["local_dim"], cfg["lambda_h"], cfg["gamma"])
         self.vae = GraspVAE(cfg["local_dim"], pd, self.global_dim, cfg["vae_hidden"])
-        self.grasp_head = mlp(pd + self.global_dim, 96, 1)
+        # Graspability head on [f_p, h_G]; the h_G part of its first layer is applied once per scene and
+        # broadcast (same function as a Linear on the concatenation, far cheaper over 1024 points).
+        self.grasp_point = nn.Linear(pd, 96)
+        self.grasp_global = nn.Linear(self.global_dim, 96, bias=False)
+        self.grasp_out = nn.Sequential(nn.SiLU(), nn.Linear(96, 1))
 
     # ------------------------------------------------------------------ shared pieces
     def frozen_features(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -114,6 +118,10 @@ class DiffusionGraspModel(nn.Module):
             s_tok = self.token_proj(torch.cat([feats["tokens"], feats["tok_xyz"]], dim=-1))
             return torch.cat([s_tok, g_tok], dim=1)
         return g_tok
+
+    def graspability_logit(self, f_all: torch.Tensor, h_g: torch.Tensor) -> torch.Tensor:
+        """(B, N) graspability logits from point features (B, N, F) and h_G (B, D)."""
+        return self.grasp_out(self.grasp_point(f_all) + self.grasp_global(h_g)[:, None])[..., 0]
 
     def _shift(self, h_local, phi, x, nbrs, anchors):
         if not self.use_hgf:
@@ -158,7 +166,7 @@ class DiffusionGraspModel(nn.Module):
         pred, q_logit = self.vae.decode(h_shift, f_anc, hg_rep)
         recon = masked(self.vae.reconstruction(pred, gvec))
         l_quality = masked(F.binary_cross_entropy_with_logits(q_logit, label, reduction="none"))
-        g_logit = self.grasp_head(torch.cat([f_all, h_g[:, None].expand(-1, f_all.shape[1], -1)], dim=-1))[..., 0]
+        g_logit = self.graspability_logit(f_all, h_g)
         known = (point_label >= 0).float()
         l_graspable = (F.binary_cross_entropy_with_logits(g_logit, (point_label == 1).float(), reduction="none")
                        * known).sum() / known.sum().clamp(min=1.0)
@@ -185,8 +193,7 @@ class DiffusionGraspModel(nn.Module):
         if self.gcd is not None:
             noise = torch.randn(1, self.gcd.latent_dim, generator=gen)
         h_g, f_all, _ = self._global(x, feats, gen, training=False, noise=noise, steps=inf["ddim_steps_global"])
-        g_prob = torch.sigmoid(self.grasp_head(torch.cat([f_all, h_g[:, None].expand(-1, f_all.shape[1], -1)],
-                                                         dim=-1))[0, :, 0])
+        g_prob = torch.sigmoid(self.graspability_logit(f_all, h_g)[0])
         anchors = torch.as_tensor(anchor_choice(g_prob.numpy(), (x[0, :, 6] > 0.5).numpy()), dtype=torch.long)
         S = int(inf["samples_per_anchor"])
         anchors = anchors.repeat_interleave(S)[None]  # (1, M·S)

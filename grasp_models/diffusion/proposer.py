@@ -46,7 +46,8 @@ class DiffusionProposer:
         table_clearance: every hand box must stay this far (m) above the table.
         nms_distance, nms_angle_deg: two grasps closer than both are duplicates.
         seed: seed of the default rng (used when ``propose`` gets none).
-        threads: torch intra-op threads while proposing (None leaves torch's setting alone).
+        threads: torch intra-op threads while proposing (None leaves torch's setting alone); 1 by
+            default: rollouts run one simulator per worker process, and more threads oversubscribe the cores.
     """
 
     def __init__(self, checkpoint: str | Path | None = None, num_grasps: int = 64, *,
@@ -54,7 +55,7 @@ class DiffusionProposer:
                  ddim_steps_global: int | None = None, ddim_steps_local: int | None = None,
                  voxel_size: float = 0.004, collision_padding: float = 0.003, min_points_in_grasp: int = 3,
                  table_clearance: float = 0.002, nms_distance: float = 0.01, nms_angle_deg: float = 20.0,
-                 seed: int = 0, threads: int | None = None) -> None:
+                 seed: int = 0, threads: int | None = 1) -> None:
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
         self.model, self.meta = load_checkpoint(checkpoint)

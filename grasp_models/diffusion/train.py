@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None) -> None:
     cfg = load_config(args.config, **{k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)})
     t0 = time.perf_counter()
     scenes = load_scenes(args.data)
-    n_val = int(round(args.val_frac * len(scenes)))
+    n_val = round(args.val_frac * len(scenes))
     val_scenes, train_scenes = scenes[:n_val], scenes[n_val:]
     samples = make_samples(train_scenes, cfg, args.per_scene, args.seed)
     val = make_samples(val_scenes, cfg, 1, args.seed + 10_000) if val_scenes else None

@@ -1,0 +1,138 @@
+"""Grasp-level comparison of proposers on held-out scenes, every grasp executed in physics.
+
+For each held-out scene (seeds ``--seed`` + i, never used for training data, which uses seeds 0 … 9999)
+and each split (seen: 15 seen objects; unseen: 10 unseen objects), every proposer gets the same
+observation and rng seed; its top-``--top`` proposals are each executed from the same restored state
+(:func:`grasp_models.diffusion.data_gen.label_grasps`). Per proposer and split it prints:
+
+* top-1 success: the first proposal lifts and holds an object;
+* top-10 success: mean success of the first 10 proposals; top-10 any: at least one of them succeeds;
+* collision-free (physics): share of the executed top-10 not aborted by a hand collision; also the share
+  not unreachable by IK;
+* collision-free (cloud): share of the top-10 with no cloud point inside the Panda hand boxes (no padding);
+* diversity/coverage: objects touched by the K proposals / objects in the scene, distinct objects in the
+  top-10, mean pairwise TCP distance (cm) and approach-axis angle (deg) within the top-10;
+* proposals returned, and propose wall time.
+
+Run: ``.venv/bin/python bench/bench_grasp_level.py --scenes 20 --workers 2 [--checkpoint ablation=path.pt]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+import numpy as np
+
+SPLITS = {"seen": 15, "unseen": 10}
+
+
+def _pairwise_mean(x: np.ndarray, angle: bool = False) -> float:
+    if len(x) < 2:
+        return 0.0
+    if angle:
+        d = np.degrees(np.arccos(np.clip(x @ x.T, -1.0, 1.0)))
+    else:
+        d = np.linalg.norm(x[:, None] - x[None], axis=-1) * 100.0
+    iu = np.triu_indices(len(x), 1)
+    return float(d[iu].mean())
+
+
+def _worker(job: tuple) -> list[dict]:
+    wid, split, seeds, proposers, top = job
+    import torch
+
+    torch.set_num_threads(1)
+    import gymnasium as gym
+
+    import graspenvs  # noqa: F401
+    from grasp_models.diffusion.data_gen import FAILURE_CODES, label_grasps
+    from grasp_models.panda_hand import PandaHandModel
+    from grasp_models.registry import make_proposer
+
+    props = {name: make_proposer(kind, num_grasps=64, **kw) for name, (kind, kw) in proposers.items()}
+    env = gym.make("graspenvs/ClutterPick-v0", split=split, num_objects=SPLITS[split])
+    base = env.unwrapped
+    hand = PandaHandModel(include_wrist=True)
+    rows = []
+    for seed in seeds:
+        obs, info = env.reset(seed=seed)
+        state = base.get_state_dict()
+        v = obs["valid"] > 0
+        pts, seg, rgb = obs["points"][v], obs["segmentation"][v], obs["rgb"][v]
+        n_obj = int(info["objects_remaining"])
+        for name, prop in props.items():
+            t0 = time.perf_counter()
+            g = prop.propose(pts, segmentation=seg, rng=np.random.default_rng(seed), colors=rgb)
+            dt = time.perf_counter() - t0
+            t = g[np.arange(min(top, len(g)))]
+            lifted, code = label_grasps(base, state, t)
+            ok = lifted >= 0
+            above = pts[pts[:, 2] > 0.008]
+            free = hand.count_collisions(above, t.positions, t.rotations, t.widths) == 0 if len(t) else np.zeros(0)
+            rows.append({
+                "split": split, "seed": int(seed), "proposer": name, "proposals": len(g), "propose_s": dt,
+                "top1": float(ok[0]) if len(t) else 0.0, "top10": float(ok.mean()) if len(t) else 0.0,
+                "top10_any": float(ok.any()), "executed": len(t),
+                "no_collision": float(np.mean(code != FAILURE_CODES["collision"])) if len(t) else 0.0,
+                "reachable": float(np.mean(code != FAILURE_CODES["unreachable"])) if len(t) else 0.0,
+                "cloud_free": float(np.mean(free)) if len(t) else 0.0,
+                "coverage": len(set(g.object_ids[g.object_ids >= 0].tolist())) / max(n_obj, 1),
+                "objects_top10": len(set(t.object_ids[t.object_ids >= 0].tolist())),
+                "spread_cm": _pairwise_mean(t.positions), "spread_deg": _pairwise_mean(t.approach_dirs, angle=True),
+                "failures": {k or "lifted": int(np.sum(code[~ok] == c)) if k else int(ok.sum())
+                             for k, c in FAILURE_CODES.items()},
+            })
+        print(f"[w{wid}] {split} seed {seed} done", flush=True)
+    env.close()
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", type=int, default=20, help="held-out scenes per split")
+    ap.add_argument("--seed", type=int, default=100_000)
+    ap.add_argument("--splits", nargs="+", default=["seen", "unseen"], choices=sorted(SPLITS))
+    ap.add_argument("--top", type=int, default=10)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-antipodal", action="store_true")
+    ap.add_argument("--checkpoint", nargs="*", default=[], metavar="NAME=PATH",
+                    help="extra diffusion checkpoints (e.g. ablations), shown as diffusion[NAME]")
+    ap.add_argument("--out", default=None, help="write the per-scene rows as JSON here")
+    args = ap.parse_args()
+    proposers: dict[str, tuple[str, dict]] = {} if args.no_antipodal else {"antipodal": ("antipodal", {})}
+    proposers["diffusion"] = ("diffusion", {})
+    for spec in args.checkpoint:
+        name, path = spec.split("=", 1)
+        proposers[f"diffusion[{name}]"] = ("diffusion", {"checkpoint": path})
+    seeds = [args.seed + i for i in range(args.scenes)]
+    jobs = [(w, split, seeds[w:: args.workers], proposers, args.top) for split in args.splits
+            for w in range(args.workers)]
+    t0 = time.perf_counter()
+    with mp.get_context("forkserver").Pool(args.workers) as pool:
+        rows = [r for part in pool.map(_worker, jobs) for r in part]
+    print(f"\n{args.scenes} held-out scenes per split, top-{args.top} executed in physics, "
+          f"{time.perf_counter() - t0:.0f} s")
+    keys = ["top1", "top10", "top10_any", "no_collision", "reachable", "cloud_free", "coverage",
+            "objects_top10", "spread_cm", "spread_deg", "proposals", "propose_s"]
+    print(f"{'split':7s} {'proposer':24s} " + " ".join(f"{k:>12s}" for k in keys))
+    for split in args.splits:
+        for name in proposers:
+            sel = [r for r in rows if r["split"] == split and r["proposer"] == name]
+            vals = [np.mean([r[k] for r in sel]) for k in keys]
+            print(f"{split:7s} {name:24s} " + " ".join(f"{v:12.3f}" for v in vals))
+            fails: dict[str, int] = {}
+            for r in sel:
+                for k, c in r["failures"].items():
+                    fails[k] = fails.get(k, 0) + c
+            print(f"{'':7s} {'':24s} outcomes of executed grasps: {fails}")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
