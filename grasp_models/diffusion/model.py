@@ -149,7 +149,14 @@ class DiffusionGraspModel(nn.Module):
             return (v * wmask).sum() / wmask.sum().clamp(min=1.0)
 
         if self.use_lcd:
-            l_lcd = self.lcd.loss(h_local, f_anc, tokens, wmask, gen)
+            # One ε-loss serves twice: it trains the LCD prior (weight w_lcd) and is the cross-entropy part
+            # of KL(q ‖ p_LCD) inside the ELBO (weight w_elbo · kl_weight). The straight-through scaling
+            # gives the posterior exactly that smaller gradient; at the full w_lcd the posteriors collapse
+            # onto one easy-to-denoise point (seen in a dry run: LCD loss → 0.1, recon stuck).
+            w = cfg["loss_weights"]
+            alpha = w["elbo"] * cfg["kl_weight"] / w["lcd"]
+            x0 = h_local.detach() + alpha * (h_local - h_local.detach())
+            l_lcd = self.lcd.loss(x0, f_anc, tokens, wmask, gen)
             kl = cfg["kl_weight"] * masked(self.vae.neg_entropy(log_sigma)) \
                 + cfg["kl_std_weight"] * masked(self.vae.kl_standard(mu, log_sigma))
         else:

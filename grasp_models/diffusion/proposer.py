@@ -26,10 +26,13 @@ import torch
 from grasp_models.diffusion.checkpoint import load_checkpoint
 from grasp_models.diffusion.dataset import knn_graph
 from grasp_models.diffusion.points import TABLE_EPS, TABLE_Z, decode_grasps, sample_model_points
-from grasp_models.panda_hand import PandaHandModel
+from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel
 from grasp_models.pointcloud import validate_points, voxel_downsample
 from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
+
+FILTER_CHUNK = 64    # candidates per dense collision test
+FILTER_SURPLUS = 2   # stop testing once this many × num_grasps candidates passed
 
 
 class DiffusionProposer:
@@ -132,7 +135,7 @@ class DiffusionProposer:
         pos = mp.xyz[anchors] + off.double().numpy()
         width = np.clip(width.double().numpy(), 0.01, PANDA_MAX_WIDTH)
         score = out["quality"].double().numpy()
-        keep = self._filter(pts, segmentation, pos, rot, width)
+        keep = self._filter(pts, pos, rot, width, score)
         pos, rot, width, score = pos[keep], rot[keep], width[keep], score[keep]
         sel = self._nms(pos, rot, score)
         pos, rot, width, score = pos[sel], rot[sel], width[sel], score[sel]
@@ -140,26 +143,42 @@ class DiffusionProposer:
         return GraspSet.from_matrices(pos, rot, width, score, ids)
 
     # ------------------------------------------------------------------ filters
-    def _filter(self, pts, seg, pos, rot, width) -> np.ndarray:
-        """Indices of grasps inside the action box, above the table, collision-free, with support."""
+    def _filter(self, pts, pos, rot, width, score) -> np.ndarray:
+        """Indices of grasps inside the action box, above the table, collision-free, with support.
+
+        Candidates are checked in descending score order, ``FILTER_CHUNK`` at a time, until
+        ``FILTER_SURPLUS`` × ``num_grasps`` have passed (NMS then thins them): the dense hand-box test
+        against every cloud point is the proposer's main cost.
+        """
         ok = np.all((pos >= WORKSPACE_LOW) & (pos <= WORKSPACE_HIGH), axis=1)
         ok &= self.hand.min_world_z(pos, rot, width) >= TABLE_Z + self.table_clearance
         above = pts[:, 2] >= TABLE_Z + TABLE_EPS
         P, _, _ = voxel_downsample(pts[above], self.voxel_size)
         idx = np.flatnonzero(ok)
+        idx = idx[np.argsort(-score[idx], kind="stable")]
         if len(idx) == 0 or len(P) == 0:
             return idx
-        good = []
-        reach = 0.25  # m: farther points cannot touch the hand (wrist box ≤ 0.2 m from the TCP)
-        for i in idx:
-            near = P[np.sum((P - pos[i]) ** 2, axis=1) < reach * reach]
-            local = (near - pos[i]) @ rot[i]
-            if self.hand.collision_mask(local, width[i]).any():
-                continue
-            if PandaHandModel.closing_region_mask(local, width[i]).sum() < self.min_points_in_grasp:
-                continue
-            good.append(i)
-        return np.asarray(good, dtype=np.int64)
+        P32 = P.astype(np.float32)
+        passed: list[np.ndarray] = []
+        n_pass = 0
+        for s0 in range(0, len(idx), FILTER_CHUNK):
+            sl = idx[s0: s0 + FILTER_CHUNK]
+            R = rot[sl].astype(np.float32)                                   # (c, 3, 3)
+            c = len(sl)
+            # local_c = (P − pos_c) R_c for all c in one GEMM: (P, 3) @ (3, 3c).
+            local = (P32 @ R.transpose(1, 0, 2).reshape(3, 3 * c)).reshape(len(P), c, 3)
+            local -= np.einsum("cj,cjk->ck", pos[sl].astype(np.float32), R)[None]
+            w = np.broadcast_to(width[sl].astype(np.float32)[None], (len(P), c))
+            x, y, z = local[..., 0], local[..., 1], local[..., 2]
+            hit = self.hand._mask(x, y, z, w).any(axis=0)
+            inside = ((np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w) & (z >= PAD_Z_MIN)
+                      & (z <= PAD_Z_MAX)).sum(axis=0)
+            good = sl[~hit & (inside >= self.min_points_in_grasp)]
+            passed.append(good)
+            n_pass += len(good)
+            if n_pass >= FILTER_SURPLUS * self.num_grasps:
+                break
+        return np.concatenate(passed)
 
     def _nms(self, pos, rot, score) -> np.ndarray:
         order = np.argsort(-score, kind="stable")

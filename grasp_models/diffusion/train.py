@@ -92,11 +92,13 @@ def make_batch(samples: list[SceneSample], feats: list[dict], idx: np.ndarray, g
 def train(samples: list[SceneSample], cfg: dict[str, Any], mae_steps: int, steps: int, batch: int = 16,
           grasps: int = 32, seed: int = 0, log=None, max_minutes: float | None = None,
           val_samples: list[SceneSample] | None = None, log_every: int = 25,
-          encoder_state: dict | None = None) -> tuple[DiffusionGraspModel, dict[str, Any]]:
+          encoder_state: dict | None = None, max_minutes_mae: float | None = None,
+          after_stage1=None) -> tuple[DiffusionGraspModel, dict[str, Any]]:
     """Run both stages; returns (model in eval mode, summary). ``log(record_dict)`` gets the log lines.
 
-    ``max_minutes`` caps each stage's wall time (the step count then is what fitted). ``encoder_state``
-    (a stage-1 encoder ``state_dict``) skips stage 1 — used for ablations that share the fixed encoder.
+    ``max_minutes_mae`` / ``max_minutes`` cap the wall time of stage 1 / stage 2 (the step count then is
+    what fitted). ``encoder_state`` (a stage-1 encoder ``state_dict``) skips stage 1 — used for ablations
+    that share the fixed encoder. ``after_stage1(model)`` is called once the encoder is frozen.
     """
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -117,7 +119,7 @@ def train(samples: list[SceneSample], cfg: dict[str, Any], mae_steps: int, steps
         mae = MultiViewMAE(model.encoder, mcfg["points_per_patch"], mcfg["temperature"])
         opt = torch.optim.AdamW(mae.parameters(), lr=1e-3, weight_decay=1e-4)
         for step in range(mae_steps):
-            if max_minutes is not None and time.perf_counter() - t0 > 60 * max_minutes:
+            if max_minutes_mae is not None and time.perf_counter() - t0 > 60 * max_minutes_mae:
                 break
             for g in opt.param_groups:
                 g["lr"] = _lr(step, mae_steps)
@@ -139,6 +141,8 @@ def train(samples: list[SceneSample], cfg: dict[str, Any], mae_steps: int, steps
     summary["mae_time_s"] = round(time.perf_counter() - t0, 1)
     for p in model.encoder.parameters():
         p.requires_grad_(False)
+    if after_stage1 is not None:
+        after_stage1(model)
 
     # ---------------- stage 2: the diffusion hierarchy + VAE on the frozen features
     t1 = time.perf_counter()
@@ -210,7 +214,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--grasps", type=int, default=32, help="labelled grasps per scene sample in a batch")
     ap.add_argument("--per-scene", type=int, default=2, help="random point samples per scene")
     ap.add_argument("--val-frac", type=float, default=0.05)
-    ap.add_argument("--max-minutes", type=float, default=None, help="wall-time cap per stage")
+    ap.add_argument("--max-minutes-mae", type=float, default=None, help="wall-time cap of stage 1")
+    ap.add_argument("--max-minutes", type=float, default=None, help="wall-time cap of stage 2")
+    ap.add_argument("--save-encoder", default=None,
+                    help="also write a checkpoint right after stage 1 (for --encoder-from of ablation runs)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--log", default=None, help="JSONL log (default: <out without .pt>.log.jsonl)")
@@ -238,8 +245,13 @@ def main(argv: list[str] | None = None) -> None:
             fh.flush()
             print(json.dumps(rec), flush=True)
 
+        def after_stage1(m):
+            if args.save_encoder:
+                save_checkpoint(args.save_encoder, m, {"stage": "encoder only"})
+
         model, summary = train(samples, cfg, args.mae_steps, args.steps, args.batch, args.grasps, args.seed, log,
-                               args.max_minutes, val, encoder_state=encoder_state)
+                               args.max_minutes, val, encoder_state=encoder_state,
+                               max_minutes_mae=args.max_minutes_mae, after_stage1=after_stage1)
         data_summary = Path(args.data) / "summary.json"
         summary.update(train_scenes=len(train_scenes), val_scenes=len(val_scenes), prep_time_s=round(prep_s, 1),
                        total_time_s=round(time.perf_counter() - t0, 1), threads=args.threads, seed=args.seed,
