@@ -189,3 +189,19 @@ def test_restored_state_reproduces_grasp_outcomes(small_env):
     np.testing.assert_array_equal(first[0], second[0])
     np.testing.assert_array_equal(first[1], second[1])
     assert (first[0] >= 0).any()  # at least one lift, so the test is not vacuous
+
+
+def test_candidate_perturbations_and_random_grasps_are_valid():
+    from grasp_models.diffusion.data_gen import perturb, random_grasps
+
+    scene = _fixture_scene()
+    rng = np.random.default_rng(0)
+    pts, seg = scene["points"].astype(np.float64), scene["segmentation"].astype(np.int64)
+    rnd = random_grasps(pts, seg, 50, rng)
+    assert len(rnd) == 50 and np.all(rnd.object_ids >= 0)
+    assert np.all(rnd.approach_dirs[:, 2] <= -0.2 + 1e-9)
+    pert = perturb(rnd, rng)
+    np.testing.assert_allclose(np.linalg.norm(pert.quats_wxyz, axis=1), 1.0, atol=1e-9)
+    assert np.all((pert.widths >= 0.01) & (pert.widths <= 0.08))
+    moved = np.linalg.norm(pert.positions - rnd.positions, axis=1)
+    assert 0.005 < np.median(moved) < 0.03  # N(0, 1 cm) per axis → median norm ≈ 1.5 cm

@@ -85,17 +85,21 @@ def perturb(grasps: GraspSet, rng: np.random.Generator, pos_sigma: float = 0.01,
 
 
 def random_grasps(points: np.ndarray, seg: np.ndarray, n: int, rng: np.random.Generator) -> GraspSet:
-    """TCPs within 1 cm of random object points; approach in the upper hemisphere (z-component ≤ −0.2)."""
+    """TCPs within 1 cm of random object points; approach from above (world z-component ≤ −0.2).
+
+    (The 156 shipped training scenes were generated before this cap was exact: their random approaches
+    reach z-components up to ≈ −0.197.)
+    """
     obj = np.flatnonzero(seg >= 0)
     if len(obj) == 0 or n == 0:
         return GraspSet.empty()
     pick = rng.choice(obj, size=n)
     pos = points[pick] + rng.normal(0.0, 0.01, (n, 3))
-    a = rng.normal(size=(n, 3))
-    a[:, 2] = -np.abs(a[:, 2])
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
-    a[:, 2] = np.minimum(a[:, 2], -0.2)
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    # Uniform on the spherical cap z ≤ −0.2 (a uniform z gives a uniform area density on a sphere).
+    az = rng.uniform(-1.0, -0.2, n)
+    phi = rng.uniform(0.0, 2.0 * np.pi, n)
+    r = np.sqrt(1.0 - az ** 2)
+    a = np.stack([r * np.cos(phi), r * np.sin(phi), az], axis=1)
     c = rng.normal(size=(n, 3))
     R = frame_from_axes(a, c)
     w = rng.uniform(0.02, PANDA_MAX_WIDTH, n)
