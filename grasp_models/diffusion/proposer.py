@@ -9,8 +9,9 @@
 4. DDIM-sample ``samples_per_anchor`` local latents per anchor (5 steps), shift them by the harmonic
    field, decode a grasp + quality each;
 5. keep grasps inside the action box, with the hand above the table, no cloud point inside the
-   :class:`~grasp_models.panda_hand.PandaHandModel` boxes and ≥ ``min_points_in_grasp`` object points
-   between the pads; greedy NMS; the top ``num_grasps`` by predicted quality.
+   :class:`~grasp_models.panda_hand.PandaHandModel` boxes and ≥ ``min_points_in_grasp`` cloud points
+   between the pads — a colliding grasp may first be moved back along its approach by up to 2 cm
+   (depth refinement); greedy NMS; the top ``num_grasps`` by predicted quality.
 
 All randomness flows from ``rng`` (one seed for torch is drawn from it), so the same inputs and rng
 give the same GraspSet, and different rngs give different sets.
@@ -48,6 +49,8 @@ class DiffusionProposer:
         min_points_in_grasp: object points required between the pads.
         table_clearance: every hand box must stay this far (m) above the table.
         nms_distance, nms_angle_deg: two grasps closer than both are duplicates.
+        retreats: metres a colliding candidate may be moved back along its approach (depth refinement);
+            ``(0.0,)`` disables it.
         seed: seed of the default rng (used when ``propose`` gets none).
         threads: torch intra-op threads while proposing (None leaves torch's setting alone); 1 by
             default: rollouts run one simulator per worker process, and more threads oversubscribe the cores.
@@ -58,7 +61,7 @@ class DiffusionProposer:
                  ddim_steps_global: int | None = None, ddim_steps_local: int | None = None,
                  voxel_size: float = 0.004, collision_padding: float = 0.003, min_points_in_grasp: int = 3,
                  table_clearance: float = 0.002, nms_distance: float = 0.01, nms_angle_deg: float = 20.0,
-                 seed: int = 0, threads: int | None = 1) -> None:
+                 retreats: tuple[float, ...] = (0.0, 0.01, 0.02), seed: int = 0, threads: int | None = 1) -> None:
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
         self.model, self.meta = load_checkpoint(checkpoint)
@@ -77,6 +80,9 @@ class DiffusionProposer:
         self.table_clearance = float(table_clearance)
         self.nms_distance = float(nms_distance)
         self.nms_cos = float(np.cos(np.deg2rad(nms_angle_deg)))
+        self.retreats = tuple(sorted(float(r) for r in retreats))
+        if not self.retreats or self.retreats[0] < 0:
+            raise ValueError(f"retreats must be non-negative metres, got {retreats}")
         self.seed = int(seed)
         self.threads = threads
 
@@ -135,31 +141,35 @@ class DiffusionProposer:
         pos = mp.xyz[anchors] + off.double().numpy()
         width = np.clip(width.double().numpy(), 0.01, PANDA_MAX_WIDTH)
         score = out["quality"].double().numpy()
-        keep = self._filter(pts, pos, rot, width, score)
-        pos, rot, width, score = pos[keep], rot[keep], width[keep], score[keep]
+        keep, pos = self._filter(pts, pos, rot, width, score)
+        rot, width, score = rot[keep], width[keep], score[keep]
         sel = self._nms(pos, rot, score)
         pos, rot, width, score = pos[sel], rot[sel], width[sel], score[sel]
         ids = self._object_ids(pts, segmentation, pos, rot, width)
         return GraspSet.from_matrices(pos, rot, width, score, ids)
 
     # ------------------------------------------------------------------ filters
-    def _filter(self, pts, pos, rot, width, score) -> np.ndarray:
-        """Indices of grasps inside the action box, above the table, collision-free, with support.
+    def _filter(self, pts, pos, rot, width, score) -> tuple[np.ndarray, np.ndarray]:
+        """(indices, positions) of grasps inside the action box, above the table, collision-free, with
+        at least ``min_points_in_grasp`` cloud points between the pads.
 
+        Depth refinement: a candidate whose hand collides is also tried moved back along its approach
+        axis by each of ``retreats`` (metres, smallest first) — sampled TCPs tend to sit a few mm too deep
+        (the palm then touches the object top); the support test keeps the contacts on the pads.
         Candidates are checked in descending score order, ``FILTER_CHUNK`` at a time, until
         ``FILTER_SURPLUS`` × ``num_grasps`` have passed (NMS then thins them): the dense hand-box test
         against every cloud point is the proposer's main cost.
         """
-        ok = np.all((pos >= WORKSPACE_LOW) & (pos <= WORKSPACE_HIGH), axis=1)
-        ok &= self.hand.min_world_z(pos, rot, width) >= TABLE_Z + self.table_clearance
+        inside_box = np.all((pos >= WORKSPACE_LOW) & (pos <= WORKSPACE_HIGH), axis=1)
         above = pts[:, 2] >= TABLE_Z + TABLE_EPS
         P, _, _ = voxel_downsample(pts[above], self.voxel_size)
-        idx = np.flatnonzero(ok)
+        idx = np.flatnonzero(inside_box)
         idx = idx[np.argsort(-score[idx], kind="stable")]
         if len(idx) == 0 or len(P) == 0:
-            return idx
+            return idx[:0], pos[:0]
         P32 = P.astype(np.float32)
-        passed: list[np.ndarray] = []
+        out_i: list[np.ndarray] = []
+        out_p: list[np.ndarray] = []
         n_pass = 0
         for s0 in range(0, len(idx), FILTER_CHUNK):
             sl = idx[s0: s0 + FILTER_CHUNK]
@@ -170,15 +180,31 @@ class DiffusionProposer:
             local -= np.einsum("cj,cjk->ck", pos[sl].astype(np.float32), R)[None]
             w = np.broadcast_to(width[sl].astype(np.float32)[None], (len(P), c))
             x, y, z = local[..., 0], local[..., 1], local[..., 2]
-            hit = self.hand._mask(x, y, z, w).any(axis=0)
-            inside = ((np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w) & (z >= PAD_Z_MIN)
-                      & (z <= PAD_Z_MAX)).sum(axis=0)
-            good = sl[~hit & (inside >= self.min_points_in_grasp)]
-            passed.append(good)
-            n_pass += len(good)
+            between = (np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w)
+            chosen = np.full(c, -1.0)
+            pending = np.ones(c, dtype=bool)
+            for d in self.retreats:
+                cols = np.flatnonzero(pending)
+                if len(cols) == 0:
+                    break
+                p_d = pos[sl[cols]] - d * rot[sl[cols], :, 2]
+                ok = self.hand.min_world_z(p_d, rot[sl[cols]], width[sl[cols]]) >= TABLE_Z + self.table_clearance
+                cols = cols[ok]
+                if len(cols) == 0:
+                    continue
+                zd = z[:, cols] + np.float32(d)  # moving the TCP back by d raises every point's local z by d
+                hit = self.hand._mask(x[:, cols], y[:, cols], zd, w[:, cols]).any(axis=0)
+                n_in = (between[:, cols] & (zd >= PAD_Z_MIN) & (zd <= PAD_Z_MAX)).sum(axis=0)
+                good = cols[~hit & (n_in >= self.min_points_in_grasp)]
+                chosen[good] = d
+                pending[good] = False
+            g = np.flatnonzero(chosen >= 0)
+            out_i.append(sl[g])
+            out_p.append(pos[sl[g]] - chosen[g, None] * rot[sl[g], :, 2])
+            n_pass += len(g)
             if n_pass >= FILTER_SURPLUS * self.num_grasps:
                 break
-        return np.concatenate(passed)
+        return np.concatenate(out_i), np.concatenate(out_p)
 
     def _nms(self, pos, rot, score) -> np.ndarray:
         order = np.argsort(-score, kind="stable")
