@@ -14,7 +14,7 @@ observation and rng seed; its top-``--top`` proposals are each executed from the
   top-10, mean pairwise TCP distance (cm) and approach-axis angle (deg) within the top-10;
 * proposals returned, and propose wall time.
 
-Run: ``.venv/bin/python bench/bench_grasp_level.py --scenes 20 --workers 2 [--checkpoint ablation=path.pt]``
+Run: ``.venv/bin/python bench/bench_grasp_level.py --scenes 20 --workers 2 [--variant NAME=JSON ...]``
 """
 
 from __future__ import annotations
@@ -99,15 +99,17 @@ def main() -> None:
     ap.add_argument("--top", type=int, default=10)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-antipodal", action="store_true")
-    ap.add_argument("--checkpoint", nargs="*", default=[], metavar="NAME=PATH",
-                    help="extra diffusion checkpoints (e.g. ablations), shown as diffusion[NAME]")
+    ap.add_argument("--variant", nargs="*", default=[], metavar="NAME=JSON",
+                    help='extra diffusion proposers shown as diffusion[NAME], JSON = DiffusionProposer kwargs, '
+                         'e.g. fixed_only=\'{"checkpoint": "data/ablations/fixed_only.pt"}\' '
+                         'no_refine=\'{"refine_width": false, "retreats": [0.0]}\'')
     ap.add_argument("--out", default=None, help="write the per-scene rows as JSON here")
     args = ap.parse_args()
     proposers: dict[str, tuple[str, dict]] = {} if args.no_antipodal else {"antipodal": ("antipodal", {})}
     proposers["diffusion"] = ("diffusion", {})
-    for spec in args.checkpoint:
-        name, path = spec.split("=", 1)
-        proposers[f"diffusion[{name}]"] = ("diffusion", {"checkpoint": path})
+    for spec in args.variant:
+        name, kw = spec.split("=", 1)
+        proposers[f"diffusion[{name}]"] = ("diffusion", json.loads(kw))
     seeds = [args.seed + i for i in range(args.scenes)]
     jobs = [(w, split, seeds[w:: args.workers], proposers, args.top) for split in args.splits
             for w in range(args.workers)]

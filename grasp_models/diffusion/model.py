@@ -212,4 +212,20 @@ class DiffusionGraspModel(nn.Module):
         h_shift = self._shift(h_local, phi, x, nbrs, anchors)
         pred, q_logit = self.vae.decode(h_shift, f_anc, h_g[:, None].expand(1, anchors.shape[1], -1))
         return {"anchors": anchors[0], "grasps": pred[0], "quality": torch.sigmoid(q_logit[0]),
-                "graspability": g_prob}
+                "graspability": g_prob, "context": {"x": x, "nbrs": nbrs, "h_g": h_g, "f_all": f_all, "phi": phi}}
+
+    @torch.no_grad()
+    def grasp_quality(self, context: dict[str, torch.Tensor], anchors: torch.Tensor, grasps: torch.Tensor
+                      ) -> torch.Tensor:
+        """Lift-and-hold probability (G,) of given grasp vectors (G, 10) at anchors (G,) of one scene.
+
+        The grasp is encoded (posterior mean), shifted by the harmonic field and scored by the decoder's
+        quality head — the same path the quality head was trained on, so it scores the grasp actually
+        proposed rather than the latent it was decoded from. ``context`` is ``sample(...)["context"]``.
+        """
+        a = anchors[None]
+        f_anc = gather(context["f_all"], a)
+        hg = context["h_g"][:, None].expand(1, a.shape[1], -1)
+        mu, _ = self.vae.encode(grasps[None], f_anc, hg)
+        h = self._shift(mu, context["phi"], context["x"], context["nbrs"], a)
+        return torch.sigmoid(self.vae.decode(h, f_anc, hg)[1][0])

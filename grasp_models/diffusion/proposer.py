@@ -10,8 +10,11 @@
    field, decode a grasp + quality each;
 5. keep grasps inside the action box, with the hand above the table, no cloud point inside the
    :class:`~grasp_models.panda_hand.PandaHandModel` boxes and ≥ ``min_points_in_grasp`` cloud points
-   between the pads — a colliding grasp may first be moved back along its approach by up to 2 cm
-   (depth refinement); greedy NMS; the top ``num_grasps`` by predicted quality.
+   between the pads — each grasp is first re-centred on the points between its pads with its opening
+   set to their extent + 1 cm (width refinement), and a colliding grasp may be moved back along its
+   approach by up to 2 cm (depth refinement);
+6. re-score each kept grasp with the model's quality head on its re-encoded latent; greedy NMS; the top
+   ``num_grasps`` by that predicted quality.
 
 All randomness flows from ``rng`` (one seed for torch is drawn from it), so the same inputs and rng
 give the same GraspSet, and different rngs give different sets.
@@ -26,7 +29,13 @@ import torch
 
 from grasp_models.diffusion.checkpoint import load_checkpoint
 from grasp_models.diffusion.dataset import knn_graph
-from grasp_models.diffusion.points import TABLE_EPS, TABLE_Z, decode_grasps, sample_model_points
+from grasp_models.diffusion.points import (
+    TABLE_EPS,
+    TABLE_Z,
+    decode_grasps,
+    encode_grasps,
+    sample_model_points,
+)
 from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel
 from grasp_models.pointcloud import validate_points, voxel_downsample
 from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
@@ -51,6 +60,10 @@ class DiffusionProposer:
         nms_distance, nms_angle_deg: two grasps closer than both are duplicates.
         retreats: metres a colliding candidate may be moved back along its approach (depth refinement);
             ``(0.0,)`` disables it.
+        refine_width: re-centre each grasp on the points between its pads and set its opening to their
+            extent + ``width_margin`` (metres) before the collision test.
+        rescore: score each kept grasp by re-encoding it and running the quality head on it
+            (:meth:`DiffusionGraspModel.grasp_quality`); False keeps the quality decoded with the sample.
         seed: seed of the default rng (used when ``propose`` gets none).
         threads: torch intra-op threads while proposing (None leaves torch's setting alone); 1 by
             default: rollouts run one simulator per worker process, and more threads oversubscribe the cores.
@@ -61,7 +74,8 @@ class DiffusionProposer:
                  ddim_steps_global: int | None = None, ddim_steps_local: int | None = None,
                  voxel_size: float = 0.004, collision_padding: float = 0.003, min_points_in_grasp: int = 3,
                  table_clearance: float = 0.002, nms_distance: float = 0.01, nms_angle_deg: float = 20.0,
-                 retreats: tuple[float, ...] = (0.0, 0.01, 0.02), seed: int = 0, threads: int | None = 1) -> None:
+                 retreats: tuple[float, ...] = (0.0, 0.01, 0.02), refine_width: bool = True,
+                 width_margin: float = 0.01, rescore: bool = True, seed: int = 0, threads: int | None = 1) -> None:
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
         self.model, self.meta = load_checkpoint(checkpoint)
@@ -81,6 +95,8 @@ class DiffusionProposer:
         self.nms_distance = float(nms_distance)
         self.nms_cos = float(np.cos(np.deg2rad(nms_angle_deg)))
         self.retreats = tuple(sorted(float(r) for r in retreats))
+        self.refine_width, self.width_margin = bool(refine_width), float(width_margin)
+        self.rescore = bool(rescore)
         if not self.retreats or self.retreats[0] < 0:
             raise ValueError(f"retreats must be non-negative metres, got {retreats}")
         self.seed = int(seed)
@@ -141,18 +157,26 @@ class DiffusionProposer:
         pos = mp.xyz[anchors] + off.double().numpy()
         width = np.clip(width.double().numpy(), 0.01, PANDA_MAX_WIDTH)
         score = out["quality"].double().numpy()
-        keep, pos = self._filter(pts, pos, rot, width, score)
-        rot, width, score = rot[keep], width[keep], score[keep]
+        keep, pos, width = self._filter(pts, pos, rot, width, score)
+        rot, score = rot[keep], score[keep]
+        if self.rescore and len(keep):
+            # Score the refined grasps themselves (re-encoded), not the latents they were decoded from.
+            anc = anchors[keep]
+            vec = torch.from_numpy(encode_grasps(rot, pos, width, mp.xyz[anc]))
+            score = self.model.grasp_quality(out["context"], torch.from_numpy(anc), vec).double().numpy()
         sel = self._nms(pos, rot, score)
         pos, rot, width, score = pos[sel], rot[sel], width[sel], score[sel]
         ids = self._object_ids(pts, segmentation, pos, rot, width)
         return GraspSet.from_matrices(pos, rot, width, score, ids)
 
     # ------------------------------------------------------------------ filters
-    def _filter(self, pts, pos, rot, width, score) -> tuple[np.ndarray, np.ndarray]:
-        """(indices, positions) of grasps inside the action box, above the table, collision-free, with
+    def _filter(self, pts, pos, rot, width, score) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(indices, positions, widths) of grasps inside the action box, above the table, collision-free, with
         at least ``min_points_in_grasp`` cloud points between the pads.
 
+        Width refinement (``refine_width``): the jaw is first re-centred along its closing axis on the
+        cloud points between the pads, and its opening set to their extent + ``width_margin`` — sampled
+        grasps are often a few mm off-centre or too narrow, and then a finger lands on the object.
         Depth refinement: a candidate whose hand collides is also tried moved back along its approach
         axis by each of ``retreats`` (metres, smallest first) — sampled TCPs tend to sit a few mm too deep
         (the palm then touches the object top); the support test keeps the contacts on the pads.
@@ -166,10 +190,11 @@ class DiffusionProposer:
         idx = np.flatnonzero(inside_box)
         idx = idx[np.argsort(-score[idx], kind="stable")]
         if len(idx) == 0 or len(P) == 0:
-            return idx[:0], pos[:0]
+            return idx[:0], pos[:0], width[:0]
         P32 = P.astype(np.float32)
         out_i: list[np.ndarray] = []
         out_p: list[np.ndarray] = []
+        out_w: list[np.ndarray] = []
         n_pass = 0
         for s0 in range(0, len(idx), FILTER_CHUNK):
             sl = idx[s0: s0 + FILTER_CHUNK]
@@ -180,6 +205,21 @@ class DiffusionProposer:
             local -= np.einsum("cj,cjk->ck", pos[sl].astype(np.float32), R)[None]
             w = np.broadcast_to(width[sl].astype(np.float32)[None], (len(P), c))
             x, y, z = local[..., 0], local[..., 1], local[..., 2]
+            pos_c = pos[sl].copy()
+            width_c = width[sl].copy()
+            if self.refine_width:
+                # Centre the jaw on the cloud points between the pads and open it to their extent + margin.
+                inside = ((np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w) & (z >= PAD_Z_MIN) & (z <= PAD_Z_MAX))
+                has = inside.sum(axis=0) >= self.min_points_in_grasp
+                y_lo = np.where(inside, y, np.inf).min(axis=0)
+                y_hi = np.where(inside, y, -np.inf).max(axis=0)
+                with np.errstate(invalid="ignore"):  # rows without points: inf − inf, masked by `has`
+                    dy = np.where(has, 0.5 * (y_lo + y_hi), 0.0).astype(np.float32)
+                new_w = np.where(has, np.clip(y_hi - y_lo + self.width_margin, 0.01, PANDA_MAX_WIDTH), w[0])
+                y = y - dy[None]
+                w = np.broadcast_to(new_w.astype(np.float32)[None], (len(P), c))
+                pos_c = pos_c + dy[:, None].astype(np.float64) * rot[sl, :, 1]
+                width_c = new_w.astype(np.float64)
             between = (np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w)
             chosen = np.full(c, -1.0)
             pending = np.ones(c, dtype=bool)
@@ -187,24 +227,25 @@ class DiffusionProposer:
                 cols = np.flatnonzero(pending)
                 if len(cols) == 0:
                     break
-                p_d = pos[sl[cols]] - d * rot[sl[cols], :, 2]
-                ok = self.hand.min_world_z(p_d, rot[sl[cols]], width[sl[cols]]) >= TABLE_Z + self.table_clearance
+                p_d = pos_c[cols] - d * rot[sl[cols], :, 2]
+                ok = self.hand.min_world_z(p_d, rot[sl[cols]], width_c[cols]) >= TABLE_Z + self.table_clearance
                 cols = cols[ok]
                 if len(cols) == 0:
                     continue
                 zd = z[:, cols] + np.float32(d)  # moving the TCP back by d raises every point's local z by d
-                hit = self.hand._mask(x[:, cols], y[:, cols], zd, w[:, cols]).any(axis=0)
+                hit = self.hand._mask(x[:, cols], y[:, cols], zd, np.ascontiguousarray(w[:, cols])).any(axis=0)
                 n_in = (between[:, cols] & (zd >= PAD_Z_MIN) & (zd <= PAD_Z_MAX)).sum(axis=0)
                 good = cols[~hit & (n_in >= self.min_points_in_grasp)]
                 chosen[good] = d
                 pending[good] = False
             g = np.flatnonzero(chosen >= 0)
             out_i.append(sl[g])
-            out_p.append(pos[sl[g]] - chosen[g, None] * rot[sl[g], :, 2])
+            out_p.append(pos_c[g] - chosen[g, None] * rot[sl[g], :, 2])
+            out_w.append(width_c[g])
             n_pass += len(g)
             if n_pass >= FILTER_SURPLUS * self.num_grasps:
                 break
-        return np.concatenate(out_i), np.concatenate(out_p)
+        return np.concatenate(out_i), np.concatenate(out_p), np.concatenate(out_w)
 
     def _nms(self, pos, rot, score) -> np.ndarray:
         order = np.argsort(-score, kind="stable")
