@@ -181,8 +181,10 @@ class DiffusionProposer:
         axis by each of ``retreats`` (metres, smallest first) — sampled TCPs tend to sit a few mm too deep
         (the palm then touches the object top); the support test keeps the contacts on the pads.
         Candidates are checked in descending score order, ``FILTER_CHUNK`` at a time, until
-        ``FILTER_SURPLUS`` × ``num_grasps`` have passed (NMS then thins them): the dense hand-box test
-        against every cloud point is the proposer's main cost.
+        ``FILTER_SURPLUS`` × ``num_grasps`` have passed (NMS then thins them). The hand-box test is the
+        proposer's main cost: each chunk first keeps only the (candidate, point) pairs inside a box that
+        bounds the hand in every refined pose (:meth:`_hand_bounds`, typically a few % of the pairs), and
+        every finer test and per-candidate reduction runs on those pairs.
         """
         inside_box = np.all((pos >= WORKSPACE_LOW) & (pos <= WORKSPACE_HIGH), axis=1)
         above = pts[:, 2] >= TABLE_Z + TABLE_EPS
@@ -192,35 +194,44 @@ class DiffusionProposer:
         if len(idx) == 0 or len(P) == 0:
             return idx[:0], pos[:0], width[:0]
         P32 = P.astype(np.float32)
+        PT = np.ascontiguousarray(P32.T)
+        lo, hi = self._hand_bounds()
         out_i: list[np.ndarray] = []
         out_p: list[np.ndarray] = []
         out_w: list[np.ndarray] = []
         n_pass = 0
         for s0 in range(0, len(idx), FILTER_CHUNK):
             sl = idx[s0: s0 + FILTER_CHUNK]
-            R = rot[sl].astype(np.float32)                                   # (c, 3, 3)
             c = len(sl)
-            # local_c = (P − pos_c) R_c for all c in one GEMM: (P, 3) @ (3, 3c).
-            local = (P32 @ R.transpose(1, 0, 2).reshape(3, 3 * c)).reshape(len(P), c, 3)
-            local -= np.einsum("cj,cjk->ck", pos[sl].astype(np.float32), R)[None]
-            w = np.broadcast_to(width[sl].astype(np.float32)[None], (len(P), c))
-            x, y, z = local[..., 0], local[..., 1], local[..., 2]
+            R = rot[sl].astype(np.float32)                                    # (c, 3, 3)
+            # local_c = (P − pos_c) R_c as three contiguous (c, N) planes from one GEMM; candidate-major, so
+            # the kept pairs come out grouped by candidate.
+            planes = (R.transpose(2, 0, 1).reshape(3 * c, 3) @ PT).reshape(3, c, len(P32))
+            planes -= np.einsum("cj,cjk->kc", pos[sl].astype(np.float32), R)[:, :, None]
+            lx, ly, lz = planes
+            near = (lz >= lo[2]) & (lz <= hi[2]) & (lx >= lo[0]) & (lx <= hi[0]) & (ly >= lo[1]) & (ly <= hi[1])
+            flat = np.flatnonzero(near)
+            ci = flat // len(P32)                                             # candidate column of each pair
+            x, y, z = lx.ravel()[flat], ly.ravel()[flat], lz.ravel()[flat]
             pos_c = pos[sl].copy()
-            width_c = width[sl].copy()
+            w_c = width[sl].astype(np.float32)
             if self.refine_width:
                 # Centre the jaw on the cloud points between the pads and open it to their extent + margin.
-                inside = ((np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w) & (z >= PAD_Z_MIN) & (z <= PAD_Z_MAX))
-                has = inside.sum(axis=0) >= self.min_points_in_grasp
-                y_lo = np.where(inside, y, np.inf).min(axis=0)
-                y_hi = np.where(inside, y, -np.inf).max(axis=0)
-                with np.errstate(invalid="ignore"):  # rows without points: inf − inf, masked by `has`
+                inside = (np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w_c[ci]) & (z >= PAD_Z_MIN) & (z <= PAD_Z_MAX)
+                has = np.bincount(ci[inside], minlength=c) >= self.min_points_in_grasp
+                y_lo = np.full(c, np.inf, dtype=np.float32)
+                y_hi = np.full(c, -np.inf, dtype=np.float32)
+                np.minimum.at(y_lo, ci[inside], y[inside])
+                np.maximum.at(y_hi, ci[inside], y[inside])
+                with np.errstate(invalid="ignore"):  # candidates without points: inf − inf, masked by `has`
                     dy = np.where(has, 0.5 * (y_lo + y_hi), 0.0).astype(np.float32)
-                new_w = np.where(has, np.clip(y_hi - y_lo + self.width_margin, 0.01, PANDA_MAX_WIDTH), w[0])
-                y = y - dy[None]
-                w = np.broadcast_to(new_w.astype(np.float32)[None], (len(P), c))
+                w_c = np.where(has, np.clip(y_hi - y_lo + self.width_margin, 0.01, PANDA_MAX_WIDTH), w_c)
+                w_c = w_c.astype(np.float32)
+                y = y - dy[ci]
                 pos_c = pos_c + dy[:, None].astype(np.float64) * rot[sl, :, 1]
-                width_c = new_w.astype(np.float64)
-            between = (np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w)
+            width_c = w_c.astype(np.float64)
+            w_pair = w_c[ci]
+            between = (np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w_pair)
             chosen = np.full(c, -1.0)
             pending = np.ones(c, dtype=bool)
             for d in self.retreats:
@@ -228,14 +239,17 @@ class DiffusionProposer:
                 if len(cols) == 0:
                     break
                 p_d = pos_c[cols] - d * rot[sl[cols], :, 2]
-                ok = self.hand.min_world_z(p_d, rot[sl[cols]], width_c[cols]) >= TABLE_Z + self.table_clearance
-                cols = cols[ok]
-                if len(cols) == 0:
+                ok = np.zeros(c, dtype=bool)
+                ok[cols] = self.hand.min_world_z(p_d, rot[sl[cols]], width_c[cols]) >= TABLE_Z + self.table_clearance
+                if not ok.any():
                     continue
-                zd = z[:, cols] + np.float32(d)  # moving the TCP back by d raises every point's local z by d
-                hit = self.hand._mask(x[:, cols], y[:, cols], zd, np.ascontiguousarray(w[:, cols])).any(axis=0)
-                n_in = (between[:, cols] & (zd >= PAD_Z_MIN) & (zd <= PAD_Z_MAX)).sum(axis=0)
-                good = cols[~hit & (n_in >= self.min_points_in_grasp)]
+                sel = ok[ci]
+                zd = z[sel] + np.float32(d)  # moving the TCP back by d raises every point's local z by d
+                hit = self.hand._mask(x[sel], y[sel], zd, w_pair[sel])
+                hit_c = np.bincount(ci[sel][hit], minlength=c) > 0
+                supp = between[sel] & (zd >= PAD_Z_MIN) & (zd <= PAD_Z_MAX)
+                n_in = np.bincount(ci[sel][supp], minlength=c)
+                good = np.flatnonzero(ok & ~hit_c & (n_in >= self.min_points_in_grasp))
                 chosen[good] = d
                 pending[good] = False
             g = np.flatnonzero(chosen >= 0)
@@ -246,6 +260,20 @@ class DiffusionProposer:
             if n_pass >= FILTER_SURPLUS * self.num_grasps:
                 break
         return np.concatenate(out_i), np.concatenate(out_p), np.concatenate(out_w)
+
+    def _hand_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """TCP-frame box (lo, hi), float32, holding every hand box and the pads' sweep for any opening
+        ≤ ``PANDA_MAX_WIDTH``, before the width re-centring (|shift| ≤ ``PANDA_MAX_WIDTH``/2 along y) and
+        the depth retreat (a retreat d tests the points at local z + d); padding included."""
+        half_w = 0.5 * PANDA_MAX_WIDTH
+        x = max(b.half_x for b in self.hand.boxes)
+        y = max(max(abs(b.y_lo), abs(b.y_hi)) + (half_w if b.finger else 0.0) for b in self.hand.boxes)
+        z_lo = min(min(b.z_lo for b in self.hand.boxes), PAD_Z_MIN)
+        z_hi = max(max(b.z_hi for b in self.hand.boxes), PAD_Z_MAX)
+        d = max(self.retreats)
+        lo = np.array([-x, -(y + half_w), z_lo - d], dtype=np.float32) - 1e-4
+        hi = np.array([x, y + half_w, z_hi], dtype=np.float32) + 1e-4
+        return lo, hi
 
     def _nms(self, pos, rot, score) -> np.ndarray:
         order = np.argsort(-score, kind="stable")
