@@ -258,7 +258,8 @@ class EpisodeRecorder:
     def clear_poses(self, attempt: int) -> None:
         """No poses shown from ``attempt`` on (e.g. over the final scene)."""
         self._stream.set_time("attempt", sequence=int(attempt))
-        self._stream.log("world/poses", rr.Clear(recursive=True))
+        for leaf in ("proposed", "chosen"):  # flat clears: rerun deprecates recursive ones
+            self._stream.log(f"world/poses/{leaf}", rr.Clear(recursive=False))
 
     def log_attempt(self, attempt: int, summary: str, details: str = "", outcome: Outcome | None = None) -> None:
         """One log line ``summary`` and the status document (``summary`` + markdown ``details``)."""

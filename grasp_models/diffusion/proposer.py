@@ -43,6 +43,12 @@ from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
 
 FILTER_CHUNK = 64    # candidates per dense collision test
 FILTER_SURPLUS = 2   # stop testing once this many × num_grasps candidates passed
+# Inference defaults chosen on held-out scenes (seeds 100000+ and 200000+, never the training seeds 0 … 9999;
+# ``bench/bench_grasp_level.py --variant``): against the checkpoint's 128 anchors and 3 points, 256 anchors
+# and ≥ 10 points between the pads raised top-10 in-physics success from 0.57 to 0.69 (seen) and 0.68 to
+# 0.81 (unseen) on 20 scenes each (fewer grasps closing on nothing), for 75 → 125 ms per call (K = 64).
+DEFAULT_NUM_ANCHORS = 256
+DEFAULT_MIN_POINTS = 10
 
 
 class DiffusionProposer:
@@ -51,11 +57,13 @@ class DiffusionProposer:
     Args:
         checkpoint: model file (default: the shipped ``grasp_models/checkpoints/diffusion_v1.pt``).
         num_grasps: K, the most grasps returned.
-        num_anchors, samples_per_anchor, ddim_steps_global, ddim_steps_local: sampling budget
-            (default: the checkpoint config's ``inference`` block).
+        num_anchors: anchor points sampled per scene (default ``DEFAULT_NUM_ANCHORS`` = 256; None: the
+            checkpoint config's value, 128 for ``diffusion_v1``).
+        samples_per_anchor, ddim_steps_global, ddim_steps_local: sampling budget (default: the checkpoint
+            config's ``inference`` block).
         voxel_size: metres, downsampling of the collision cloud.
         collision_padding: metres added around the hand boxes for the collision test.
-        min_points_in_grasp: object points required between the pads.
+        min_points_in_grasp: cloud points required between the pads (default ``DEFAULT_MIN_POINTS`` = 10).
         table_clearance: every hand box must stay this far (m) above the table.
         nms_distance, nms_angle_deg: two grasps closer than both are duplicates.
         retreats: metres a colliding candidate may be moved back along its approach (depth refinement);
@@ -70,9 +78,9 @@ class DiffusionProposer:
     """
 
     def __init__(self, checkpoint: str | Path | None = None, num_grasps: int = 64, *,
-                 num_anchors: int | None = None, samples_per_anchor: int | None = None,
+                 num_anchors: int | None = DEFAULT_NUM_ANCHORS, samples_per_anchor: int | None = None,
                  ddim_steps_global: int | None = None, ddim_steps_local: int | None = None,
-                 voxel_size: float = 0.004, collision_padding: float = 0.003, min_points_in_grasp: int = 3,
+                 voxel_size: float = 0.004, collision_padding: float = 0.003, min_points_in_grasp: int = DEFAULT_MIN_POINTS,
                  table_clearance: float = 0.002, nms_distance: float = 0.01, nms_angle_deg: float = 20.0,
                  retreats: tuple[float, ...] = (0.0, 0.01, 0.02), refine_width: bool = True,
                  width_margin: float = 0.01, rescore: bool = True, seed: int = 0, threads: int | None = 1) -> None:
@@ -203,12 +211,7 @@ class DiffusionProposer:
         for s0 in range(0, len(idx), FILTER_CHUNK):
             sl = idx[s0: s0 + FILTER_CHUNK]
             c = len(sl)
-            R = rot[sl].astype(np.float32)                                    # (c, 3, 3)
-            # local_c = (P − pos_c) R_c as three contiguous (c, N) planes from one GEMM; candidate-major, so
-            # the kept pairs come out grouped by candidate.
-            planes = (R.transpose(2, 0, 1).reshape(3 * c, 3) @ PT).reshape(3, c, len(P32))
-            planes -= np.einsum("cj,cjk->kc", pos[sl].astype(np.float32), R)[:, :, None]
-            lx, ly, lz = planes
+            lx, ly, lz = _local_planes(PT, pos[sl], rot[sl])                 # candidate-major (c, N) planes
             near = (lz >= lo[2]) & (lz <= hi[2]) & (lx >= lo[0]) & (lx <= hi[0]) & (ly >= lo[1]) & (ly <= hi[1])
             flat = np.flatnonzero(near)
             ci = flat // len(P32)                                             # candidate column of each pair
@@ -293,14 +296,36 @@ class DiffusionProposer:
 
     @staticmethod
     def _object_ids(pts, seg, pos, rot, width) -> np.ndarray:
+        """Majority segmentation id of the object points in each grasp's closing region (−1: none / no seg)."""
         out = np.full(len(pos), -1, dtype=np.int64)
-        if seg is None:
+        if seg is None or len(pos) == 0:
             return out
         obj = seg >= 0
-        P, L = pts[obj], seg[obj]
-        for i in range(len(pos)):
-            m = PandaHandModel.closing_region_mask((P - pos[i]) @ rot[i], width[i])
-            if m.any():
-                vals, cnt = np.unique(L[m], return_counts=True)
-                out[i] = int(vals[np.argmax(cnt)])
+        P, L = pts[obj].astype(np.float32), seg[obj]
+        if len(P) == 0:
+            return out
+        lx, ly, lz = _local_planes(np.ascontiguousarray(P.T), pos, rot)
+        inside = ((np.abs(lx) <= PAD_HALF_X) & (np.abs(ly) < 0.5 * width.astype(np.float32)[:, None])
+                  & (lz >= PAD_Z_MIN) & (lz <= PAD_Z_MAX))                   # closing region, (K, N)
+        gi, pi = np.nonzero(inside)
+        if len(gi) == 0:
+            return out
+        labels, lab = np.unique(L[pi], return_inverse=True)
+        counts = np.zeros((len(pos), len(labels)), dtype=np.int64)
+        np.add.at(counts, (gi, lab), 1)
+        has = counts.sum(axis=1) > 0
+        out[has] = labels[np.argmax(counts[has], axis=1)]
         return out
+
+
+def _local_planes(points_t: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """TCP-frame coordinates of N points under c grasps as (3, c, N) float32 planes (x, y, z), candidate-major.
+
+    ``points_t``: (3, N) float32 world points (transposed, contiguous); ``pos`` (c, 3), ``rot`` (c, 3, 3) with
+    local = (p − pos) R. One GEMM; contiguous planes keep the element-wise tests fast.
+    """
+    R = rot.astype(np.float32)
+    c = len(R)
+    planes = (R.transpose(2, 0, 1).reshape(3 * c, 3) @ points_t).reshape(3, c, points_t.shape[1])
+    planes -= np.einsum("cj,cjk->kc", pos.astype(np.float32), R)[:, :, None]
+    return planes
