@@ -1,19 +1,22 @@
 #!/usr/bin/env bash
 # Set up if needed, then run the default job: a small evaluation of the oracle policy (analytic
 # antipodal grasp proposer, A²-style place candidates) on the first seen benchmark cases of each task
-# — pick 3 cases, place 3 cases, pick-n-place 1 case, 2 runs each — printing each task's results
-# table and then the A² Table-4 summary. Extra graspenvs-eval flags apply to every task, e.g.:
+# — pick 3 cases (also with the trained diffusion grasp model's proposals), place 3 cases,
+# pick-n-place 1 case, 2 runs each — printing each run's results table and then the A² Table-4
+# summary. Extra graspenvs-eval flags apply to every run, e.g.:
 #   bash scripts/demo.sh --policy random
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
 cd "$ROOT"
 rm -rf results/demo  # a fresh run each time (a results dir is only resumed with identical settings)
-run() {
+run() {  # run TASK CASES OUT [flags...]
   .venv/bin/graspenvs-eval --split seen --policy oracle --proposer antipodal --runs 2 \
-    --task "$1" --max-cases "$2" --out "results/demo/$1" "${@:3}"
+    --task "$1" --max-cases "$2" --out "results/demo/$3" "${@:4}"
 }
-run pick 3 "$@"
-run place 3 "$@"
-run pickplace 1 "$@"
-exec .venv/bin/graspenvs-eval table results/demo/pick results/demo/place results/demo/pickplace --ci
+run pick 3 pick "$@"
+run pick 3 pick_diffusion --proposer diffusion "$@"
+run place 3 place "$@"
+run pickplace 1 pickplace "$@"
+exec .venv/bin/graspenvs-eval table results/demo/pick results/demo/pick_diffusion results/demo/place \
+  results/demo/pickplace --ci

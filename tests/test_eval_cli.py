@@ -82,3 +82,16 @@ def test_fresh_random_scenes_mode(tmp_path):
     recs = _records(out)
     assert [r["seed"] for r in recs] == [5, 6] and all(r["objects_initial"] <= 4 for r in recs)
     assert all(r["case_id"] == "random_seen" and r["policy"] == "random" for r in recs)
+
+
+def test_diffusion_proposer_runs_through_the_cli(tmp_path):
+    out = tmp_path / "diff"
+    cmd = CLI + ["--task", "pick", "--split", "seen", "--policy", "oracle", "--proposer", "diffusion",
+                 "--max-cases", "1", "--runs", "1", "--out", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "proposer diffusion" in done.stdout
+    (rec,) = _records(out)
+    assert rec["proposer"] == "diffusion" and rec["attempts"] >= 1
+    assert all(a["num_proposals"] > 0 for a in rec["attempt_log"])
+    assert json.loads((out / "summary.json").read_text())["episodes"] == 1
