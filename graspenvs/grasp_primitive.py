@@ -60,6 +60,27 @@ class GraspOutcome:
     wall_time_s: float
 
 
+def split_pose_action(action, kind: str, last: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Shared checks of a pose action ``[x, y, z, qw, qx, qy, qz(, last)]``: (the vector, position, unit wxyz
+    quaternion). ``kind`` ("grasp" / "place") and ``last`` (the 8th number's name) only word the errors.
+
+    Raises:
+        ValueError: not 7 or 8 numbers, NaN/inf, or a zero or non-unit quaternion (tolerance 1e-2).
+    """
+    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    if a.shape[0] not in (7, 8):
+        raise ValueError(f"{kind} action must have 7 or 8 numbers [x,y,z,qw,qx,qy,qz(,{last})], got {a.shape[0]}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{kind} action contains NaN or inf: {a.tolist()}")
+    p, q = a[:3], a[3:7]
+    n = np.linalg.norm(q)
+    if n < 1e-6:
+        raise ValueError(f"{kind} quaternion is zero; expected a unit quaternion in wxyz order")
+    if abs(n - 1.0) > QUAT_NORM_TOLERANCE:
+        raise ValueError(f"{kind} quaternion must be unit length (wxyz), got norm {n:.4f}")
+    return a, p, q / n
+
+
 def parse_grasp_action(action) -> GraspAction:
     """Validate an env action ``[x, y, z, qw, qx, qy, qz(, width)]`` and return a :class:`GraspAction`.
 
@@ -67,24 +88,14 @@ def parse_grasp_action(action) -> GraspAction:
         ValueError: wrong shape, NaN/inf, zero or non-unit quaternion (tolerance 1e-2), a position
             outside the workspace box, or a width outside [0, 0.08] m. A width of 0 means "fully open".
     """
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
-    if a.shape[0] not in (7, 8):
-        raise ValueError(f"grasp action must have 7 or 8 numbers [x,y,z,qw,qx,qy,qz(,width)], got {a.shape[0]}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"grasp action contains NaN or inf: {a.tolist()}")
-    p, q = a[:3], a[3:7]
-    n = np.linalg.norm(q)
-    if n < 1e-6:
-        raise ValueError("grasp quaternion is zero; expected a unit quaternion in wxyz order")
-    if abs(n - 1.0) > QUAT_NORM_TOLERANCE:
-        raise ValueError(f"grasp quaternion must be unit length (wxyz), got norm {n:.4f}")
+    a, p, q = split_pose_action(action, "grasp", "width")
     if np.any(p < WORKSPACE_LOW) or np.any(p > WORKSPACE_HIGH):
         raise ValueError(f"grasp position {np.round(p, 3).tolist()} m is outside the workspace box "
                          f"{WORKSPACE_LOW.tolist()} .. {WORKSPACE_HIGH.tolist()} (world frame)")
     width = float(a[7]) if a.shape[0] == 8 else 0.0
     if not 0.0 <= width <= PANDA_MAX_WIDTH + 1e-6:
         raise ValueError(f"grasp width must be in [0, {PANDA_MAX_WIDTH}] m (0 = fully open), got {width}")
-    return GraspAction(p, quat_wxyz_to_matrix(q / n), width if width > 0 else PANDA_MAX_WIDTH)
+    return GraspAction(p, quat_wxyz_to_matrix(q), width if width > 0 else PANDA_MAX_WIDTH)
 
 
 def _flip_about_approach(R: np.ndarray) -> np.ndarray:

@@ -28,9 +28,9 @@ from graspenvs.grasp_primitive import (
     CONVERGED,
     MAX_CONVERGE_STEPS,
     MOVE_STEPS,
-    QUAT_NORM_TOLERANCE,
     WORKSPACE_HIGH,
     WORKSPACE_LOW,
+    split_pose_action,
 )
 from graspenvs.motion import gripper_action, straight_line
 
@@ -78,16 +78,7 @@ def parse_place_action(action) -> PlaceAction:
             position outside the workspace box (which lies inside the table top), or a target
             surface higher than ``PLACE_Z_MAX``.
     """
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
-    if a.shape[0] not in (7, 8):
-        raise ValueError(f"place action must have 7 or 8 numbers [x,y,z,qw,qx,qy,qz(,_)], got {a.shape[0]}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"place action contains NaN or inf: {a.tolist()}")
-    p, q = a[:3], a[3:7]
-    n = np.linalg.norm(q)
-    if abs(n - 1.0) > QUAT_NORM_TOLERANCE:
-        raise ValueError(f"place quaternion must be unit length (wxyz), got norm {n:.4f}")
-    q = q / n
+    _, p, q = split_pose_action(action, "place", "_")
     if abs(q[1]) > YAW_TOLERANCE or abs(q[2]) > YAW_TOLERANCE:
         raise ValueError(f"place quaternion {np.round(q, 3).tolist()} (wxyz) is not a rotation about world z")
     if np.any(p[:2] < WORKSPACE_LOW[:2]) or np.any(p[:2] > WORKSPACE_HIGH[:2]) or p[2] < WORKSPACE_LOW[2]:
