@@ -40,10 +40,12 @@ def episode(tmp_path_factory):
 
 
 def _read_rrd(path) -> dict[str, list]:
-    """entity path → list of (attempt or None for static, pyarrow record batch)."""
+    """entity path → list of (attempt or None for static, pyarrow record batch); clears are left out."""
     out: dict[str, list] = defaultdict(list)
     for chunk in rr.chunk.RrdReader(path).stream().to_chunks():
         rb = chunk.to_record_batch()
+        if "Clear:is_recursive" in rb.schema.names:
+            continue
         attempts = rb.column("attempt").to_pylist() if "attempt" in rb.schema.names else [None] * rb.num_rows
         for i, a in enumerate(attempts):
             out[chunk.entity_path].append((a, rb.slice(i, 1)))
