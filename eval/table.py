@@ -115,6 +115,8 @@ def table4(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> Table:
     order = {t: k for k, t in enumerate(TASK_ORDER)}
     for (task, policy, proposer) in sorted(cells, key=lambda r: (order.get(r[0], 99), r[1], r[2])):
         c = cells[(task, policy, proposer)]
-        table.add_row(TASK_NAMES.get(task, task), policy, proposer,
+        # a place episode starts with the object in the hand: no grasp proposer plays a part
+        shown = "place candidates" if task == "place" else proposer
+        table.add_row(TASK_NAMES.get(task, task), policy, shown,
                       table4_cell(c.get("seen"), with_ci), table4_cell(c.get("unseen"), with_ci))
     return table

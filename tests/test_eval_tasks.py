@@ -42,6 +42,7 @@ def test_table_prints_the_a2_layout(place_result, tmp_path):
     done = _run(["table", str(out), "--ci"])
     assert done.returncode == 0, done.stderr
     assert "place" in done.stdout and "oracle" in done.stdout and "seen" in done.stdout
+    assert "place candidates" in done.stdout and "antipodal" not in done.stdout  # no grasp proposer in a place
     missing = _run(["table", str(tmp_path / "nope")])
     assert missing.returncode == 2 and "not a result dir" in missing.stderr
     twice = _run(["table", str(out), str(out)])
