@@ -50,6 +50,7 @@ def _worker(job: tuple) -> list[dict]:
 
     import graspenvs  # noqa: F401
     from grasp_models.diffusion.data_gen import FAILURE_CODES, label_grasps
+    from grasp_models.diffusion.points import TABLE_EPS, TABLE_Z
     from grasp_models.panda_hand import PandaHandModel
     from grasp_models.registry import make_proposer
 
@@ -71,7 +72,7 @@ def _worker(job: tuple) -> list[dict]:
             t = g[np.arange(min(top, len(g)))]
             lifted, code = label_grasps(base, state, t)
             ok = lifted >= 0
-            above = pts[pts[:, 2] > 0.008]
+            above = pts[pts[:, 2] >= TABLE_Z + TABLE_EPS]
             free = hand.count_collisions(above, t.positions, t.rotations, t.widths) == 0 if len(t) else np.zeros(0)
             rows.append({
                 "split": split, "seed": int(seed), "proposer": name, "proposals": len(g), "propose_s": dt,

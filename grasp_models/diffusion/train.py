@@ -48,6 +48,16 @@ def _lr(step: int, total: int, base: float = 1e-3, floor: float = 1e-4, warmup: 
     return floor + 0.5 * (base - floor) * (1 + math.cos(math.pi * min(p, 1.0)))
 
 
+def _optimise(opt: torch.optim.Optimizer, params: list[torch.Tensor], loss: torch.Tensor, lr: float) -> None:
+    """One AdamW step at learning rate ``lr`` with the gradient norm clipped to 1.0 (both stages)."""
+    for g in opt.param_groups:
+        g["lr"] = lr
+    opt.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(params, 1.0)
+    opt.step()
+
+
 def _stack_views(samples: list[SceneSample], rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     a, b = [], []
     for s in samples:
@@ -121,17 +131,12 @@ def train(samples: list[SceneSample], cfg: dict[str, Any], mae_steps: int, steps
         for step in range(mae_steps):
             if max_minutes_mae is not None and time.perf_counter() - t0 > 60 * max_minutes_mae:
                 break
-            for g in opt.param_groups:
-                g["lr"] = _lr(step, mae_steps)
             idx = rng.choice(len(samples), size=batch, replace=False)
             va, vb = _stack_views([samples[i] for i in idx], rng)
             ratio = float(rng.uniform(mcfg["mask_ratio_min"], mcfg["mask_ratio_max"]))
             terms = mae(va, vb, ratio, gen)
-            loss = terms["chamfer"] + CONTRASTIVE_WEIGHT * terms["contrastive"]
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(mae.parameters(), 1.0)
-            opt.step()
+            _optimise(opt, list(mae.parameters()), terms["chamfer"] + CONTRASTIVE_WEIGHT * terms["contrastive"],
+                      _lr(step, mae_steps))
             done = step + 1
             if step % log_every == 0 or step == mae_steps - 1:
                 log({"stage": "mae", "step": step, "chamfer": float(terms["chamfer"].detach()),
@@ -156,14 +161,9 @@ def train(samples: list[SceneSample], cfg: dict[str, Any], mae_steps: int, steps
     for step in range(steps):
         if max_minutes is not None and time.perf_counter() - t1 > 60 * max_minutes:
             break
-        for g in opt.param_groups:
-            g["lr"] = _lr(step, steps)
         idx = rng.choice(len(samples), size=batch, replace=False)
         terms = model.loss(make_batch(samples, feats, idx, grasps, rng), gen)
-        opt.zero_grad()
-        terms["total"].backward()
-        torch.nn.utils.clip_grad_norm_(params, 1.0)
-        opt.step()
+        _optimise(opt, params, terms["total"], _lr(step, steps))
         done = step + 1
         last = {k: float(v.detach()) for k, v in terms.items()}
         if step % log_every == 0 or step == steps - 1:
