@@ -7,6 +7,7 @@ Examples::
     graspenvs-eval --task pickplace --split seen --policy oracle --out results/pickplace_seen
     graspenvs-eval --task pick --episodes 20 --seed 7 --policy random --out results/random_scenes
     graspenvs-eval table results/*                   # A² Table-4 layout from result dirs
+    graspenvs-eval matrix --out results/table4 --runs 3   # every task × split × policy × proposer
     graspenvs-eval catalogue --split unseen          # print the object catalogue
     graspenvs-eval make-cases --task place            # regenerate the committed benchmark cases
     graspenvs-eval --task pick --max-cases 1 --runs 2 --record rec/ --video vid/ --out results/look
@@ -35,6 +36,7 @@ from eval.rollout import EpisodeSpec, run_job
 from eval.table import print_results
 from graspenvs.cases import OBJECTS_PER_SCENE
 from graspenvs.objects import load_catalogue
+from policies.heuristic import POLICY_NAMES
 
 TASK_ENV_IDS = {"pick": "graspenvs/ClutterPick-v0", "place": "graspenvs/ClutterPlace-v0",
                 "pickplace": "graspenvs/ClutterPickPlace-v0"}
@@ -158,7 +160,8 @@ def _parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", choices=sorted(TASK_ENV_IDS), default="pick")
     p.add_argument("--split", choices=["seen", "unseen"], default="seen")
-    p.add_argument("--policy", choices=["oracle", "random", "top_score"], default="oracle")
+    p.add_argument("--policy", choices=list(POLICY_NAMES), default="oracle",
+                   help="a2 = the A²-style learned alignment policy (policies/checkpoints/alignment_v1.pt)")
     p.add_argument("--proposer", choices=["antipodal", "diffusion"], default="antipodal", help="grasp proposer")
     p.add_argument("--runs", type=int, default=15, help="runs per benchmark case (A²: 15)")
     p.add_argument("--max-cases", type=int, default=None, help="evaluate only the first N cases")
@@ -194,6 +197,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if argv and argv[0] == "table":
         return table_cli(argv[1:])
+    if argv and argv[0] == "matrix":
+        from eval.matrix import matrix_cli
+
+        return matrix_cli(argv[1:])
     if argv and argv[0] == "report":
         from eval.report import report_cli
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from eval.executor import Job
 from eval.observer import EpisodeObserver, observer_from_config
-from graspenvs.grasp_set import GraspSet
+from graspenvs.proposals import propose_for_phase
 
 
 @dataclass(frozen=True)
@@ -28,19 +28,6 @@ class EpisodeSpec:
     run: int
     seed: int
     scene: dict | None = None  # ClutterScene.to_dict() for benchmark cases
-
-
-def within_action_space(proposals: GraspSet, space: gym.spaces.Box) -> GraspSet:
-    """Drop proposals whose position lies outside the env's action bounds (the env would refuse them)."""
-    lo, hi = space.low[:3], space.high[:3]
-    inside = np.all((proposals.positions >= lo) & (proposals.positions <= hi), axis=1)
-    return proposals if inside.all() else proposals[np.flatnonzero(inside)]
-
-
-def _in_region(points: np.ndarray, region) -> np.ndarray:
-    """Mask of points inside an (x_min, y_min, x_max, y_max) region (m, world)."""
-    x0, y0, x1, y1 = region
-    return (points[:, 0] >= x0) & (points[:, 0] <= x1) & (points[:, 1] >= y0) & (points[:, 1] <= y1)
 
 
 def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: str,
@@ -66,22 +53,8 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
     while True:
         t_prop = time.perf_counter()
         phase = info.get("phase", "grasp")
-        valid = obs["valid"] > 0
-        extra: dict[str, Any] = {}
-        if phase == "place":
-            if place_proposer is None:
-                raise ValueError("this task has a place phase: run_episode needs a place_proposer")
-            active, extra["held_index"] = place_proposer, int(info["held_index"])
-        else:
-            active = proposer
-            if info.get("grasp_region") is not None:
-                valid &= _in_region(obs["points"], info["grasp_region"])
-        proposals = active.propose(
-            obs["points"][valid],
-            segmentation=obs["segmentation"][valid] if "segmentation" in obs else None,
-            rng=rng, colors=obs["rgb"][valid], **extra)
+        proposals = propose_for_phase(obs, info, proposer, place_proposer, rng, env.action_space)
         propose_s = time.perf_counter() - t_prop
-        proposals = within_action_space(proposals, env.action_space)
         if len(proposals) == 0:
             termination = "no_candidate"
             break

@@ -95,8 +95,8 @@ def table4_cell(summary: Mapping[str, Any] | None, with_ci: bool = False) -> str
     return text
 
 
-def table4(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> Table:
-    """The A² Table-4 layout from result summaries: rows task × policy / proposer, columns seen / unseen.
+def table4_rows(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> list[list[str]]:
+    """Rows [task, policy, proposer, seen cell, unseen cell] of the A² Table-4 layout, in table order.
 
     Raises:
         ValueError: two summaries for the same task / policy / proposer / split (ambiguous cell).
@@ -108,15 +108,33 @@ def table4(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> Table:
         if split in cells.setdefault(row, {}):
             raise ValueError(f"two result dirs for {row} / {split}; pass one per cell")
         cells[row][split] = s
-    table = Table(title="A² Table 4 layout: success / planning steps (mean over successful episodes)",
-                  box=box.SIMPLE_HEAVY)
-    for name in ("task", "policy", "proposer", "seen", "unseen"):
-        table.add_column(name, justify="left" if name in ("task", "policy", "proposer") else "right", no_wrap=True)
     order = {t: k for k, t in enumerate(TASK_ORDER)}
+    rows = []
     for (task, policy, proposer) in sorted(cells, key=lambda r: (order.get(r[0], 99), r[1], r[2])):
         c = cells[(task, policy, proposer)]
         # a place episode starts with the object in the hand: no grasp proposer plays a part
         shown = "place candidates" if task == "place" else proposer
-        table.add_row(TASK_NAMES.get(task, task), policy, shown,
-                      table4_cell(c.get("seen"), with_ci), table4_cell(c.get("unseen"), with_ci))
+        rows.append([TASK_NAMES.get(task, task), policy, shown,
+                     table4_cell(c.get("seen"), with_ci), table4_cell(c.get("unseen"), with_ci)])
+    return rows
+
+
+TABLE4_TITLE = "A² Table 4 layout: success / planning steps (mean over successful episodes)"
+TABLE4_COLUMNS = ("task", "policy", "proposer", "seen", "unseen")
+
+
+def table4(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> Table:
+    """The A² Table-4 layout (:func:`table4_rows`) as a rich table."""
+    table = Table(title=TABLE4_TITLE, box=box.SIMPLE_HEAVY)
+    for name in TABLE4_COLUMNS:
+        table.add_column(name, justify="left" if name in ("task", "policy", "proposer") else "right", no_wrap=True)
+    for row in table4_rows(summaries, with_ci):
+        table.add_row(*row)
     return table
+
+
+def table4_markdown(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> str:
+    """The A² Table-4 layout (:func:`table4_rows`) as a Markdown table."""
+    lines = ["| " + " | ".join(TABLE4_COLUMNS) + " |", "|---|---|---|---:|---:|"]
+    lines += ["| " + " | ".join(r) + " |" for r in table4_rows(summaries, with_ci)]
+    return "\n".join(lines) + "\n"

@@ -109,15 +109,25 @@ class OraclePolicy(TopScorePolicy):
 
 
 POLICIES = {"random": RandomPolicy, "top_score": TopScorePolicy, "oracle": OraclePolicy}
+LEARNED_POLICIES = ("a2",)  # the A²-style alignment policy (policies.alignment); one network, both phases
+POLICY_NAMES = tuple(sorted(POLICIES)) + LEARNED_POLICIES
 
 
-def make_policy(name: str, seed: int | None = None):
-    """Build a policy by name (``random``, ``top_score``, ``oracle``) for every task: a
-    :class:`policies.place.PhasePolicy` whose grasp half acts in grasp phases and place half in place phases."""
+def make_policy(name: str, seed: int | None = None, checkpoint: str | None = None):
+    """Build a policy by name (``random``, ``top_score``, ``oracle``, ``a2``) for every task: a
+    :class:`policies.place.PhasePolicy` whose grasp half acts in grasp phases and place half in place phases.
+
+    ``checkpoint`` (``a2`` only): an alignment-policy checkpoint other than the shipped one.
+    """
     from policies.place import PLACE_POLICIES, PhasePolicy
 
+    if name == "a2":
+        from policies.alignment.policy import AlignmentPolicy
+
+        learned = AlignmentPolicy(checkpoint, seed=seed)
+        return PhasePolicy(learned, learned)
     if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; choose one of {sorted(POLICIES)}")
+        raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICY_NAMES)}")
 
     def build(table):
         return table[name](seed) if name == "random" else table[name]()

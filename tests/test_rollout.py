@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from eval.rollout import within_action_space
 from graspenvs.grasp_set import GraspSet
+from graspenvs.proposals import within_action_space
 
 
 def test_proposals_outside_the_action_bounds_never_reach_the_env():

@@ -1,0 +1,76 @@
+"""``graspenvs-eval matrix``: the whole A² Table 4 — tasks × splits × policies × grasp proposers.
+
+Every cell is one ordinary ``graspenvs-eval`` run into ``OUT/<task>_<split>_<policy>_<proposer>``
+(raw ``episodes.jsonl`` kept, resumed when re-run, so a killed matrix loses nothing); place cells run
+once per policy (no grasp proposer plays a part in a place episode; they are named ``..._place``).
+At the end the Table-4 layout is printed and written to ``OUT/table4.md`` (with 95 % Wilson intervals).
+
+Example (the README's results table)::
+
+    graspenvs-eval matrix --out results/table4 --runs 3 --workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import time
+from pathlib import Path
+
+from eval.table import table4_markdown
+
+TASKS = ("pick", "place", "pickplace")
+SPLITS = ("seen", "unseen")
+MATRIX_POLICIES = ("a2", "oracle", "top_score", "random")
+PROPOSERS = ("antipodal", "diffusion")
+
+
+def cells(tasks, splits, policies, proposers) -> list[tuple[str, str, str, str, str]]:
+    """(task, split, policy, proposer, dir name) of every cell; place cells once per policy."""
+    out = []
+    for task, split, policy in itertools.product(tasks, splits, policies):
+        for proposer in (proposers[:1] if task == "place" else proposers):
+            name = f"{task}_{split}_{policy}_{'place' if task == 'place' else proposer}"
+            out.append((task, split, policy, proposer, name))
+    return out
+
+
+def matrix_cli(argv: list[str]) -> int:
+    from eval.cli import _parser, load_result_summary, run_eval
+
+    ap = argparse.ArgumentParser(prog="graspenvs-eval matrix", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True, help="folder of the cell result dirs and table4.md")
+    ap.add_argument("--runs", type=int, default=15, help="runs per benchmark case (A²: 15)")
+    ap.add_argument("--max-cases", type=int, default=None, help="only the first N cases of each split")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
+    ap.add_argument("--splits", nargs="+", choices=SPLITS, default=list(SPLITS))
+    ap.add_argument("--policies", nargs="+", choices=MATRIX_POLICIES, default=list(MATRIX_POLICIES))
+    ap.add_argument("--proposers", nargs="+", choices=PROPOSERS, default=list(PROPOSERS))
+    a = ap.parse_args(argv)
+    if a.runs < 1 or a.workers < 1:
+        raise SystemExit("--runs and --workers must be >= 1")
+    out = Path(a.out)
+    todo = cells(a.tasks, a.splits, a.policies, a.proposers)
+    t0 = time.perf_counter()
+    for k, (task, split, policy, proposer, name) in enumerate(todo, 1):
+        print(f"[matrix {k}/{len(todo)}] {name}  ({time.perf_counter() - t0:.0f} s so far)", file=sys.stderr)
+        argv_cell = ["--task", task, "--split", split, "--policy", policy, "--proposer", proposer,
+                     "--runs", str(a.runs), "--workers", str(a.workers), "--out", str(out / name)]
+        if a.max_cases is not None:
+            argv_cell += ["--max-cases", str(a.max_cases)]
+        try:
+            run_eval(_parser().parse_args(argv_cell))
+        except KeyboardInterrupt:
+            print(f"\ninterrupted: finished cells and episodes are kept in {out}; re-run the same command "
+                  "to resume", file=sys.stderr)
+            return 130
+    summaries = [load_result_summary(out / name) for *_, name in todo]
+    from eval.cli import table_cli
+
+    text = table4_markdown(summaries, with_ci=True)
+    (out / "table4.md").write_text(text)
+    print(f"wrote {out / 'table4.md'} ({len(todo)} cells, {time.perf_counter() - t0:.0f} s)")
+    return table_cli([str(out / name) for *_, name in todo] + ["--ci"])

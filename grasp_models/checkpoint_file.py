@@ -1,0 +1,77 @@
+"""Checksummed torch checkpoint files: format tag + version + config + weights + SHA-256 + meta.
+
+Shared by every trained model in the project (the diffusion grasp model, the alignment policy). A file
+is a ``torch.save`` dict ``{format, version, config, state_dict, sha256, meta}``;
+:func:`read_checkpoint` refuses anything else with an error that ends with the caller's ``hint``
+(how to regenerate or restore the file).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import torch
+
+
+def weights_digest(state_dict: dict[str, torch.Tensor]) -> str:
+    """SHA-256 over the parameter names, shapes, dtypes and bytes, in sorted-name order."""
+    h = hashlib.sha256()
+    for k in sorted(state_dict):
+        t = state_dict[k].detach().cpu().contiguous()
+        h.update(k.encode())
+        h.update(str(tuple(t.shape)).encode())
+        h.update(str(t.dtype).encode())
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()
+
+
+def write_checkpoint(path: str | Path, fmt: str, version: int, config: dict[str, Any],
+                     module: torch.nn.Module, meta: dict[str, Any] | None = None) -> str:
+    """Write ``module``'s weights with their ``config`` to ``path``; returns the weights digest."""
+    sd = {k: v.detach().cpu() for k, v in module.state_dict().items()}
+    digest = weights_digest(sd)
+    payload = {"format": fmt, "version": version, "config": config, "state_dict": sd,
+               "sha256": digest, "meta": meta or {}}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(payload, path)
+    return digest
+
+
+def read_checkpoint(path: str | Path, fmt: str, version: int, what: str, hint: str) -> dict[str, Any]:
+    """The checked payload of ``path`` (keys as in the module docstring).
+
+    ``what`` names the model in messages ("diffusion grasp checkpoint"), ``hint`` says how to get a good file.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        RuntimeError: not a readable torch file (truncated / corrupt), or weights that do not match the hash.
+        ValueError: a readable file of another format or format version.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} {path} not found; {hint}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for damaged zips / pickles
+        raise RuntimeError(f"{what} {path} is corrupt or not a torch file ({type(exc).__name__}: {exc}); "
+                           f"{hint}") from exc
+    if not isinstance(payload, dict) or payload.get("format") != fmt:
+        raise ValueError(f"{path} is not a {what} (expected format tag {fmt!r}); {hint}")
+    if payload.get("version") != version:
+        raise ValueError(f"{path} has checkpoint format version {payload.get('version')!r}, this code reads "
+                         f"version {version}; {hint}")
+    if weights_digest(payload["state_dict"]) != payload.get("sha256"):
+        raise RuntimeError(f"{what} {path}: weights do not match the stored SHA-256 (file damaged or edited); "
+                           f"{hint}")
+    return payload
+
+
+def load_weights(module: torch.nn.Module, payload: dict[str, Any], path: str | Path, what: str, hint: str) -> None:
+    """Load ``payload["state_dict"]`` into ``module`` (strict); ValueError when they do not fit."""
+    try:
+        module.load_state_dict(payload["state_dict"], strict=True)
+    except RuntimeError as exc:
+        raise ValueError(f"{what} {path}: weights do not fit its config ({exc}); {hint}") from exc

@@ -1,0 +1,36 @@
+"""Checkpoint file of the alignment policy (format: :mod:`grasp_models.checkpoint_file`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from grasp_models.checkpoint_file import load_weights, read_checkpoint, write_checkpoint
+from policies.alignment.model import AlignmentNet
+
+FORMAT = "graspenvs-alignment-policy"
+VERSION = 1
+WHAT = "policy checkpoint of the A²-style alignment network"
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "alignment_v1.pt"
+REGENERATE_HINT = ("regenerate it with `python -m policies.alignment.data --task pick` and `--task place`, then "
+                   "`python -m policies.alignment.train --out <checkpoint>`, or restore the shipped file with "
+                   "`git checkout policies/checkpoints/alignment_v1.pt`")
+
+
+def save_checkpoint(path: str | Path, net: AlignmentNet, config: dict[str, Any], meta: dict[str, Any] | None = None) -> str:
+    """Write ``net`` and its ``config`` (``dim``, ``heads``, ``neighbours``, ``num_points``); returns the digest."""
+    return write_checkpoint(path, FORMAT, VERSION, dict(config), net, meta)
+
+
+def load_checkpoint(path: str | Path | None = None) -> tuple[AlignmentNet, dict[str, Any], dict[str, Any]]:
+    """→ (network in eval mode, config, meta); errors as :func:`grasp_models.checkpoint_file.read_checkpoint`."""
+    path = Path(DEFAULT_CHECKPOINT if path is None else path)
+    payload = read_checkpoint(path, FORMAT, VERSION, WHAT, REGENERATE_HINT)
+    cfg = dict(payload["config"])
+    try:
+        net = AlignmentNet(int(cfg["dim"]), int(cfg["heads"]), int(cfg["neighbours"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{WHAT} {path}: unusable config {cfg!r} ({exc}); {REGENERATE_HINT}") from exc
+    load_weights(net, payload, path, WHAT, REGENERATE_HINT)
+    net.eval()
+    return net, cfg, dict(payload.get("meta", {}))

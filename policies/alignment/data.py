@@ -1,0 +1,149 @@
+"""Behaviour-cloning data for the alignment policy: fresh seen-split scenes, proposals, oracle labels.
+
+For each scene (env seed ``seed + i``; the benchmark cases are stored scenes and never generated
+here) the env resets, the proposer of the task's phase proposes (the K best-scored are kept, as in
+:class:`~graspenvs.proposal_wrapper.ProposalActionWrapper`), and ``STORED_POINTS`` cloud points on
+objects are kept. Then ``instructions`` instructions are sampled for the **same** scene with the
+task's own samplers (:func:`graspenvs.language.make_pick_instruction` over the objects on the table;
+:func:`graspenvs.language.make_place_instruction` over the objects beside the held one), so one
+scene reset yields several labelled decisions. Labels come from the privileged oracles in
+:mod:`policies`: ``positives`` = the candidates the oracle would choose among (grasps on an
+acceptable target; place candidates of the relation's kind on a valid reference), ``choice`` = the
+oracle's pick (best-scored positive). Instructions with no positive candidate are dropped.
+
+Pick scenes hold 6, 9, 12 or 15 objects (:data:`PICK_OBJECT_COUNTS`) so later, decluttered
+decision states are covered too.
+
+One ``{task}_XXXXXX.npz`` per scene (existing files are kept: a stopped run resumes), then
+``summary.json``. Run::
+
+    python -m policies.alignment.data --task pick --scenes 600 --seed 700000 --out data/alignment
+    python -m policies.alignment.data --task place --scenes 300 --seed 800000 --out data/alignment
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+import numpy as np
+
+STORED_POINTS = 1024  # object points (above the table) kept per scene
+NUM_PROPOSALS = 64
+PICK_OBJECT_COUNTS = (6, 9, 12, 15)  # one env (~0.7 GB) per count and worker
+TASK_ENV = {"pick": "graspenvs/ClutterPick-v0", "place": "graspenvs/ClutterPlace-v0"}
+
+
+def _labels(task: str, base, proposals, rng: np.random.Generator, count: int):
+    """Sample ``count`` instructions for the current scene; (texts, positives (n, K) bool, choices (n,))."""
+    from graspenvs.language import make_pick_instruction, make_place_instruction
+    from graspenvs.tasks.placing import can_support
+    from policies.heuristic import OraclePolicy
+    from policies.place import OraclePlacePolicy
+
+    on_table = base.on_table()
+    specs = [base.specs[i] for i in on_table]
+    texts, positives, choices = [], [], []
+    for _ in range(count):
+        if task == "pick":
+            ins = make_pick_instruction(rng, specs)
+            fields = {"target_indices": [on_table[j] for j in ins.target_indices]}
+            mask = OraclePolicy().preferred(proposals, fields)
+        else:
+            ins = make_place_instruction(rng, specs, "seen", in_region_ok=[can_support(s) for s in specs])
+            fields = {"relation_region": ins.region, "reference_indices": [on_table[j] for j in ins.reference_indices]}
+            mask = OraclePlacePolicy().preferred(proposals, fields)
+        if not mask.any():
+            continue
+        texts.append(ins.text)
+        positives.append(mask)
+        choices.append(int(np.argmax(np.where(mask, proposals.scores, -np.inf))))
+    return texts, positives, choices
+
+
+def generate_scene(env, task: str, seed: int, grasp_proposer, place_proposer,
+                   instructions: int) -> dict[str, np.ndarray] | None:
+    """One scene's arrays (see the module docstring), or None when nothing could be labelled."""
+    from graspenvs.proposals import proposal_features, propose_for_phase, sample_scene_points, top_scored
+
+    obs, info = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    proposals = top_scored(propose_for_phase(obs, info, grasp_proposer, place_proposer, rng, env.action_space),
+                           NUM_PROPOSALS)
+    if len(proposals) == 0:
+        return None
+    texts, positives, choices = _labels(task, env.unwrapped, proposals, rng, instructions)
+    if not texts:
+        return None
+    points, point_mask = sample_scene_points(obs, STORED_POINTS, rng)
+    return {"task": np.array(task), "seed": np.array(seed), "proposals": proposal_features(proposals),
+            "object_ids": proposals.object_ids, "points": points, "point_mask": point_mask,
+            "texts": np.array(texts), "positives": np.stack(positives), "choices": np.array(choices)}
+
+
+def _worker(job) -> list[dict]:
+    wid, task, seeds, out, kw = job
+    import gymnasium as gym
+
+    import graspenvs  # noqa: F401
+    from grasp_models.registry import make_place_proposer, make_proposer
+
+    out = Path(out)
+    rng = np.random.default_rng(seeds[0] if seeds else 0)
+    envs: dict[int, object] = {}
+    grasp, place = make_proposer(kw["proposer"]), make_place_proposer()
+    stats = []
+    for s in seeds:
+        path = out / f"{task}_{s:07d}.npz"
+        n_obj = int(rng.choice(PICK_OBJECT_COUNTS)) if task == "pick" else None
+        if path.exists():
+            continue
+        if n_obj not in envs:  # object count is a constructor argument: one env per count
+            envs[n_obj] = gym.make(TASK_ENV[task], split="seen",
+                                   **({} if n_obj is None else {"num_objects": n_obj}))
+        t0 = time.perf_counter()
+        d = generate_scene(envs[n_obj], task, s, grasp, place, kw["instructions"])
+        if d is None:
+            continue
+        np.savez_compressed(path, **d)
+        stats.append({"seed": s, "decisions": len(d["texts"]), "time_s": time.perf_counter() - t0})
+        print(f"[w{wid}] {task} scene {s}: {len(d['texts'])} decisions, {stats[-1]['time_s']:.1f} s", flush=True)
+    for env in envs.values():
+        env.close()
+    return stats
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", choices=sorted(TASK_ENV), required=True)
+    ap.add_argument("--out", default="data/alignment", help="output folder (git-ignored)")
+    ap.add_argument("--scenes", type=int, default=600)
+    ap.add_argument("--seed", type=int, default=700000, help="scene i uses env seed SEED + i")
+    ap.add_argument("--workers", type=int, default=2, help="processes (one simulator each)")
+    ap.add_argument("--instructions", type=int, default=12, help="instructions sampled per scene")
+    ap.add_argument("--proposer", default="antipodal", help="grasp proposer (grasp_models.registry)")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = [args.seed + i for i in range(args.scenes)]
+    kw = {"instructions": args.instructions, "proposer": args.proposer}
+    jobs = [(w, args.task, seeds[w:: args.workers], str(out), kw) for w in range(args.workers)]
+    t0 = time.perf_counter()
+    if args.workers == 1:
+        stats = _worker(jobs[0])
+    else:
+        with mp.get_context("forkserver").Pool(args.workers) as pool:
+            stats = [s for part in pool.map(_worker, jobs) for s in part]
+    files = sorted(out.glob(f"{args.task}_*.npz"))
+    summary = {"task": args.task, "scenes_written_now": len(stats), "scene_files": len(files),
+               "decisions_written_now": sum(s["decisions"] for s in stats),
+               "wall_time_s": round(time.perf_counter() - t0, 1), **kw, "seed": args.seed}
+    (out / f"summary_{args.task}.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,71 @@
+"""The A²-style alignment policy as a :class:`policies.base.GraspPolicy` (grasp and place phases)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from graspenvs.grasp_set import GraspSet
+from graspenvs.proposals import proposal_features, sample_scene_points
+from graspenvs.text_embedding import embed_instruction
+from policies.alignment.checkpoint import load_checkpoint
+from policies.heuristic import FailedGraspMemory
+
+
+class AlignmentPolicy:
+    """Chooses the proposal with the highest :class:`~policies.alignment.model.AlignmentNet` logit.
+
+    Not privileged: it sees the proposals, ``num_points`` cloud points on objects (sampled with the
+    policy's rng, reseeded by ``reset``), and the instruction text; never the segmentation or the
+    targets. In grasp phases grasps that already failed this episode are skipped while others remain
+    (:class:`~policies.heuristic.FailedGraspMemory`, as for top_score and the oracle).
+
+    Args:
+        checkpoint: a file written by :mod:`policies.alignment.train` (default: the shipped one).
+        seed: rng seed for the point sampling (``reset(seed)`` reseeds).
+        threads: torch threads used during ``act`` (1 is fastest for one decision and leaves the other
+            core to the simulator); None keeps torch's setting.
+    """
+
+    name = "a2"
+    privileged = False
+
+    def __init__(self, checkpoint: str | Path | None = None, seed: int | None = None, threads: int | None = 1):
+        self.net, self.config, self.meta = load_checkpoint(checkpoint)
+        self.num_points = int(self.config["num_points"])
+        self.threads = threads
+        self.rng = np.random.default_rng(seed)
+        self.memory = FailedGraspMemory()
+
+    def reset(self, seed: int | None = None) -> None:
+        self.memory.reset()
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+
+    def logits(self, obs: dict[str, Any], proposals: GraspSet) -> np.ndarray:
+        """(K,) float64 logits of the proposals for this observation (higher = preferred)."""
+        points, point_mask = sample_scene_points(obs, self.num_points, self.rng)
+        x = [torch.from_numpy(proposal_features(proposals))[None], torch.ones(1, len(proposals)),
+             torch.from_numpy(points)[None], torch.from_numpy(point_mask)[None],
+             torch.from_numpy(embed_instruction(obs["instruction"]))[None]]
+        prev = torch.get_num_threads()
+        if self.threads is not None:
+            torch.set_num_threads(self.threads)
+        try:
+            with torch.no_grad():
+                out = self.net(*x)[0].double().numpy()
+        finally:
+            if self.threads is not None:
+                torch.set_num_threads(prev)
+        return out
+
+    def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
+        logits = self.logits(obs, proposals)
+        if info.get("phase", "grasp") == "place":
+            return int(np.argmax(logits))
+        self.memory.update(info)
+        allowed = self.memory.allowed(proposals)
+        return self.memory.chose(proposals, int(np.argmax(np.where(allowed, logits, -np.inf))))

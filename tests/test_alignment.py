@@ -1,0 +1,114 @@
+"""The A²-style alignment policy: BC data from real scenes, a short training run, the shipped checkpoint."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from grasp_models.registry import make_place_proposer, make_proposer
+from graspenvs.proposals import propose_for_phase
+from policies import make_policy
+from policies.alignment.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
+from policies.alignment.data import generate_scene
+from policies.alignment.model import AlignmentNet, quat_wxyz_to_axes
+from policies.alignment.policy import AlignmentPolicy
+from policies.alignment.train import train
+
+
+@pytest.fixture(scope="module")
+def bc_dir(tmp_path_factory):
+    """Two pick scenes and one place scene of real BC data (seeds far from every other use)."""
+    out = tmp_path_factory.mktemp("bc")
+    grasp, place = make_proposer("antipodal"), make_place_proposer()
+    for task, env_id, seeds in (("pick", "graspenvs/ClutterPick-v0", (990001, 990002)),
+                                ("place", "graspenvs/ClutterPlace-v0", (990003,))):
+        env = gym.make(env_id, num_objects=6, camera_width=64, camera_height=64)
+        for s in seeds:
+            d = generate_scene(env, task, s, grasp, place, instructions=6)
+            assert d is not None
+            np.savez_compressed(out / f"{task}_{s:07d}.npz", **d)
+        env.close()
+    return out
+
+
+def test_bc_labels_are_the_oracles_choices(bc_dir):
+    for f in sorted(bc_dir.glob("*.npz")):
+        d = np.load(f)
+        assert len(d["texts"]) == len(d["positives"]) == len(d["choices"]) > 0
+        for pos, c in zip(d["positives"], d["choices"]):
+            assert pos.any() and pos[c]  # the oracle's pick is one of the acceptable candidates
+            assert d["proposals"][c, 8] == d["proposals"][pos, 8].max()  # ... its best-scored one
+        if str(d["task"]) == "place":
+            assert np.all(d["proposals"][:, 9] == 0)  # place candidates, not grasps
+
+
+def test_training_loss_falls(bc_dir, tmp_path):
+    out = tmp_path / "a.pt"
+    _, log = train(bc_dir, out, steps=40, batch_size=8, lr=3e-3, log_every=10, val_every=1000,
+                   config={"num_points": 64})
+    assert log[-1]["train_loss"] < 0.8 * log[0]["train_loss"]
+    _, cfg, meta = load_checkpoint(out)
+    assert cfg["num_points"] == 64 and meta["steps"] == 40
+
+
+def test_axes_from_quaternion_match_scipy():
+    from graspenvs.grasp_set import quat_wxyz_to_matrix
+
+    q = np.random.default_rng(0).normal(size=(5, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    approach, closing = quat_wxyz_to_axes(torch.tensor(q))
+    R = quat_wxyz_to_matrix(q)
+    assert np.allclose(approach.numpy(), R[:, :, 2]) and np.allclose(closing.numpy(), R[:, :, 1])
+
+
+def test_masked_candidates_never_win_and_padding_changes_nothing():
+    torch.manual_seed(0)
+    net = AlignmentNet().eval()
+    props = torch.randn(1, 6, 13)
+    props[..., 9] = 1
+    pts = torch.rand(1, 32, 6)
+    emb = torch.rand(1, 256)
+    mask = torch.tensor([[1, 1, 1, 0, 0, 0]], dtype=torch.float32)
+    with torch.no_grad():
+        full = net(props, mask, pts, torch.ones(1, 32), emb)
+        alone = net(props[:, :3], mask[:, :3], pts, torch.ones(1, 32), emb)
+        padded = net(props, mask, torch.cat([pts, torch.zeros(1, 8, 6)], 1),
+                     torch.cat([torch.ones(1, 32), torch.zeros(1, 8)], 1), emb)
+    assert torch.isinf(full[0, 3:]).all() and torch.isfinite(full[0, :3]).all()
+    assert torch.allclose(full[:, :3], alone, atol=1e-5)
+    assert torch.allclose(full[:, :3], padded[:, :3], atol=1e-5)
+
+
+def test_shipped_policy_acts_without_privileged_information():
+    assert DEFAULT_CHECKPOINT.stat().st_size < 5e6
+    env = gym.make("graspenvs/ClutterPick-v0", num_objects=6, camera_width=64, camera_height=64, privileged=False)
+    try:
+        obs, info = env.reset(seed=4)
+        assert "segmentation" not in obs
+        proposals = propose_for_phase(obs, info, make_proposer("antipodal"), None, np.random.default_rng(0),
+                                      env.action_space)
+        policy = make_policy("a2")
+        assert policy.name == "a2" and not policy.privileged
+        public = {k: v for k, v in info.items() if k != "target_indices"}
+        picks = []
+        for _ in range(2):
+            policy.reset(seed=7)
+            picks.append(policy.act(obs, proposals, public))
+        assert picks[0] == picks[1] and 0 <= picks[0] < len(proposals)
+    finally:
+        env.close()
+
+
+def test_bad_checkpoints_give_clear_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="policies.alignment.train"):
+        AlignmentPolicy(tmp_path / "missing.pt")
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(DEFAULT_CHECKPOINT.read_bytes()[:1000])
+    with pytest.raises(RuntimeError, match="corrupt"):
+        AlignmentPolicy(bad)
+    other = tmp_path / "other.pt"
+    torch.save({"format": "something-else"}, other)
+    with pytest.raises(ValueError, match="not a policy checkpoint"):
+        AlignmentPolicy(other)
