@@ -95,7 +95,8 @@ def main(argv: list[str] | None = None) -> None:
 
     # --- 1. the agent: PPO with SB3's default MultiInputPolicy on the Dict observation
     env = make_env(args.seed, args.num_objects, args.num_proposals)
-    model = PPO("MultiInputPolicy", env, n_steps=args.n_steps, batch_size=64, n_epochs=4, learning_rate=3e-4,
+    model = PPO("MultiInputPolicy", env, n_steps=args.n_steps, batch_size=min(64, args.n_steps), n_epochs=4,
+                learning_rate=3e-4,
                 gamma=0.95, ent_coef=0.01, seed=args.seed, verbose=0, device="cpu")
 
     # --- 2. a callback that logs every finished episode

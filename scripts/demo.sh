@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up if needed, then run the default job: a small evaluation of the oracle policy (analytic
 # antipodal grasp proposer, A²-style place candidates) on the first seen benchmark cases of each task
-# — pick 3 cases (also with the trained diffusion grasp model's proposals), place 3 cases,
+# — pick 3 cases (also with the trained diffusion grasp model's proposals, and with the learned
+# A²-style policy instead of the oracle), place 3 cases,
 # pick-n-place 1 case, 2 runs each — printing each run's results table and then the A² Table-4
 # summary. Extra graspenvs-eval flags apply to every run, e.g.:
 #   bash scripts/demo.sh --policy random
@@ -16,7 +17,11 @@ run() {  # run TASK CASES OUT [flags...]
 }
 run pick 3 pick "$@"
 run pick 3 pick_diffusion --proposer diffusion "$@"
+dirs=(results/demo/pick results/demo/pick_diffusion)
+if [[ " $* " != *" --policy"* ]]; then  # the learned-policy row only when no other policy is asked for
+  run pick 3 pick_a2 "$@" --policy a2
+  dirs+=(results/demo/pick_a2)
+fi
 run place 3 place "$@"
 run pickplace 1 pickplace "$@"
-exec .venv/bin/graspenvs-eval table results/demo/pick results/demo/pick_diffusion results/demo/place \
-  results/demo/pickplace --ci
+exec .venv/bin/graspenvs-eval table "${dirs[@]}" results/demo/place results/demo/pickplace --ci

@@ -95,3 +95,27 @@ def test_diffusion_proposer_runs_through_the_cli(tmp_path):
     assert rec["proposer"] == "diffusion" and rec["attempts"] >= 1
     assert all(a["num_proposals"] > 0 for a in rec["attempt_log"])
     assert json.loads((out / "summary.json").read_text())["episodes"] == 1
+
+
+def test_matrix_cells_name_each_run_and_place_runs_once_per_policy():
+    from eval.matrix import cells
+
+    got = cells(["pick", "place"], ["seen"], ["a2", "random"], ["antipodal", "diffusion"])
+    assert [c[-1] for c in got] == ["pick_seen_a2_antipodal", "pick_seen_a2_diffusion", "pick_seen_random_antipodal",
+                                    "pick_seen_random_diffusion", "place_seen_a2_place", "place_seen_random_place"]
+
+
+def test_matrix_command_writes_every_cell_and_the_table(tmp_path):
+    out = tmp_path / "t4"
+    cmd = CLI + ["matrix", "--tasks", "pick", "place", "--splits", "seen", "--policies", "a2", "random",
+                 "--proposers", "antipodal", "--runs", "1", "--max-cases", "1", "--workers", "1", "--out", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    for name in ("pick_seen_a2_antipodal", "pick_seen_random_antipodal", "place_seen_a2_place", "place_seen_random_place"):
+        (rec,) = _records(out / name)
+        assert rec["policy"] in ("a2", "random")
+    table = (out / "table4.md").read_text().splitlines()
+    assert table[0].startswith("| task | policy | proposer | seen | unseen |") and len(table) == 2 + 4
+    assert any("| place | a2 | place candidates |" in line for line in table)
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)  # resumes: nothing to run
+    assert again.returncode == 0 and "0 to run" in again.stderr
