@@ -220,3 +220,25 @@ def make_place_instruction(rng: np.random.Generator, scene_objects: Sequence[_De
     text = PLACE_TEMPLATES[template].format(relation=relation, reference=label)
     refs = tuple(i for i, o in enumerate(scene_objects) if o.label == label)
     return PlaceInstruction(text, template, relation, region, label, refs)
+
+
+PICKPLACE_JOINER = " and "  # pick-n-place instruction = pick instruction + joiner + place instruction
+
+
+def join_pickplace_instruction(pick_text: str, place_text: str) -> str:
+    """The pick-n-place instruction: ``"grasp a round object and place this near the white tape"``."""
+    return f"{pick_text}{PICKPLACE_JOINER}{place_text}"
+
+
+def instruction_for_phase(text: str, phase: str) -> str:
+    """The clause of ``text`` a decision in ``phase`` ("grasp" / "place") is about.
+
+    A pick-n-place instruction (:func:`join_pickplace_instruction`) splits at the joiner that starts
+    a place template ("... and put it / place this / move the object ..."): the grasp phase gets the
+    pick clause, the place phase the place clause. Any other text is returned whole.
+    """
+    starts = [PICKPLACE_JOINER + t.split("{")[0] for t in PLACE_TEMPLATES.values()]
+    cut = max(text.rfind(s) for s in starts)
+    if cut <= 0:
+        return text
+    return text[:cut] if phase != "place" else text[cut + len(PICKPLACE_JOINER):]

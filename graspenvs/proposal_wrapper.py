@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from graspenvs.grasp_set import GraspSet
+from graspenvs.language import instruction_for_phase
 from graspenvs.proposals import (
     FEATURE_LIMIT,
     PROPOSAL_DIM,
@@ -46,7 +47,10 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                       :func:`graspenvs.proposals.sample_scene_points`):
                                       x y z (m, world), r g b (0–1)
     point_mask       (M,) f32         1 for a real point
-    instruction      (256,) f32       :func:`graspenvs.text_embedding.embed_instruction`
+    instruction      (256,) f32       :func:`graspenvs.text_embedding.embed_instruction` of
+                                      the clause for the current phase (pick-n-place: the
+                                      pick clause, then the place clause;
+                                      :func:`graspenvs.language.instruction_for_phase`)
     ================ ================ =========================================================
 
     Action: ``Discrete(K)``. Reward, termination and truncation: the underlying task's (1.0 on
@@ -122,7 +126,8 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         mask[:n] = 1.0
         points, point_mask = sample_scene_points(obs, self.num_points, self._rng)
         self._last_out = {"proposals": feats, "proposal_mask": mask, "points": points, "point_mask": point_mask,
-                          "instruction": embed_instruction(obs["instruction"])}
+                          "instruction": embed_instruction(instruction_for_phase(obs["instruction"],
+                                                                                 info.get("phase", "grasp")))}
         return self._copy_last()
 
     def _copy_last(self) -> dict[str, np.ndarray]:

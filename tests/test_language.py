@@ -150,3 +150,14 @@ def test_unseen_scene_works(cat):
     for _ in range(200):
         inst = make_pick_instruction(rng, scene)
         assert inst.target_indices and all(_matches(scene[i], inst) for i in inst.target_indices)
+
+
+def test_pickplace_instruction_splits_into_its_clauses_by_phase():
+    from graspenvs.language import instruction_for_phase, join_pickplace_instruction
+
+    text = join_pickplace_instruction("get something to cut and chop", "place this near the white tape")
+    assert text == "get something to cut and chop and place this near the white tape"
+    assert instruction_for_phase(text, "grasp") == "get something to cut and chop"
+    assert instruction_for_phase(text, "place") == "place this near the white tape"
+    for plain in ("give me the red mug", "put it in the bowl"):  # not pick-n-place: whole text, any phase
+        assert instruction_for_phase(plain, "grasp") == instruction_for_phase(plain, "place") == plain

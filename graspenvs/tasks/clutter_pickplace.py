@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from graspenvs.language import make_pick_instruction
+from graspenvs.language import join_pickplace_instruction, make_pick_instruction
 from graspenvs.objects import load_catalogue
 from graspenvs.scene import ClutterScene
 from graspenvs.tasks.clutter_pick import ClutterPickEnv
@@ -115,7 +115,7 @@ class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
         self.target_indices = sorted(grasp[j] for j in ins.target_indices)
         self._sample_place_task([i for i in on_table if i >= self.n_grasp_zone])
         self.pick_instruction_text = ins.text
-        self.instruction_text = f"{ins.text} and {self.place_instruction_text}"
+        self.instruction_text = join_pickplace_instruction(ins.text, self.place_instruction_text)
         self.instruction_meta = {"template": ins.template, "keyword": ins.keyword, **self.place_meta}
 
     def _on_lifted(self, i: int) -> bool:

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from graspenvs.grasp_set import GraspSet
+from graspenvs.language import instruction_for_phase
 from graspenvs.proposals import proposal_features, sample_scene_points
 from graspenvs.text_embedding import embed_instruction
 from policies.alignment.checkpoint import load_checkpoint
@@ -45,12 +46,17 @@ class AlignmentPolicy:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
 
-    def logits(self, obs: dict[str, Any], proposals: GraspSet) -> np.ndarray:
-        """(K,) float64 logits of the proposals for this observation (higher = preferred)."""
+    def logits(self, obs: dict[str, Any], proposals: GraspSet, phase: str = "grasp") -> np.ndarray:
+        """(K,) float64 logits of the proposals for this observation (higher = preferred).
+
+        The network sees the instruction's clause for ``phase`` (pick-n-place instructions join a
+        pick and a place clause: :func:`graspenvs.language.instruction_for_phase`).
+        """
         points, point_mask = sample_scene_points(obs, self.num_points, self.rng)
+        text = instruction_for_phase(obs["instruction"], phase)
         x = [torch.from_numpy(proposal_features(proposals))[None], torch.ones(1, len(proposals)),
              torch.from_numpy(points)[None], torch.from_numpy(point_mask)[None],
-             torch.from_numpy(embed_instruction(obs["instruction"]))[None]]
+             torch.from_numpy(embed_instruction(text))[None]]
         prev = torch.get_num_threads()
         if self.threads is not None:
             torch.set_num_threads(self.threads)
@@ -63,8 +69,9 @@ class AlignmentPolicy:
         return out
 
     def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
-        logits = self.logits(obs, proposals)
-        if info.get("phase", "grasp") == "place":
+        phase = info.get("phase", "grasp")
+        logits = self.logits(obs, proposals, phase)
+        if phase == "place":
             return int(np.argmax(logits))
         self.memory.update(info)
         allowed = self.memory.allowed(proposals)
