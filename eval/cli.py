@@ -120,9 +120,7 @@ def load_result_summary(path: str | Path) -> dict[str, Any]:
 
 
 def table_cli(argv: list[str]) -> int:
-    from rich.console import Console
-
-    from eval.table import table4
+    from eval.table import print_table4
 
     ap = argparse.ArgumentParser(prog="graspenvs-eval table",
                                  description="Print the A² Table-4 layout (task × policy/proposer, seen / unseen) "
@@ -132,14 +130,10 @@ def table_cli(argv: list[str]) -> int:
     a = ap.parse_args(argv)
     try:
         summaries = [load_result_summary(d) for d in a.dirs]
-        table = table4(summaries, with_ci=a.ci)
+        print_table4(summaries, with_ci=a.ci)
     except (FileNotFoundError, ValueError) as e:
         print(f"graspenvs-eval table: {e}", file=sys.stderr)
         return 2
-    console = Console()
-    if not console.is_terminal:
-        console = Console(width=max(console.width, 120))
-    console.print(table)
     return 0
 
 

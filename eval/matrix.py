@@ -18,19 +18,22 @@ import sys
 import time
 from pathlib import Path
 
-from eval.table import table4_markdown
+from eval.table import print_table4, table4_markdown
 
 TASKS = ("pick", "place", "pickplace")
 SPLITS = ("seen", "unseen")
 MATRIX_POLICIES = ("a2", "oracle", "top_score", "random")
 PROPOSERS = ("antipodal", "diffusion")
+PLACE_CELL_PROPOSER = "antipodal"
 
 
 def cells(tasks, splits, policies, proposers) -> list[tuple[str, str, str, str, str]]:
-    """(task, split, policy, proposer, dir name) of every cell; place cells once per policy."""
+    """(task, split, policy, proposer, dir name) of every cell; place cells once per policy, always run
+    with :data:`PLACE_CELL_PROPOSER` (unused in a place episode), so a later matrix with other
+    ``proposers`` resumes them instead of being refused for changed settings."""
     out = []
     for task, split, policy in itertools.product(tasks, splits, policies):
-        for proposer in (proposers[:1] if task == "place" else proposers):
+        for proposer in ((PLACE_CELL_PROPOSER,) if task == "place" else proposers):
             name = f"{task}_{split}_{policy}_{'place' if task == 'place' else proposer}"
             out.append((task, split, policy, proposer, name))
     return out
@@ -68,9 +71,7 @@ def matrix_cli(argv: list[str]) -> int:
                   "to resume", file=sys.stderr)
             return 130
     summaries = [load_result_summary(out / name) for *_, name in todo]
-    from eval.cli import table_cli
-
-    text = table4_markdown(summaries, with_ci=True)
-    (out / "table4.md").write_text(text)
+    (out / "table4.md").write_text(table4_markdown(summaries, with_ci=True))
+    print_table4(summaries, with_ci=True)
     print(f"wrote {out / 'table4.md'} ({len(todo)} cells, {time.perf_counter() - t0:.0f} s)")
-    return table_cli([str(out / name) for *_, name in todo] + ["--ci"])
+    return 0

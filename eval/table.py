@@ -65,12 +65,16 @@ def results_table(summary: Mapping[str, Any], title: str) -> Table:
     return table
 
 
+def wide_console(min_width: int) -> Console:
+    """A console; off a terminal (CI logs, pipes) at least ``min_width`` columns, where rich would
+    default to 80 and squeeze the tables."""
+    console = Console()
+    return console if console.is_terminal else Console(width=max(console.width, min_width))
+
+
 def print_results(summary: Mapping[str, Any], title: str, console: Console | None = None) -> None:
     """Print :func:`results_table` to ``console`` (a fresh one, wide enough for CI logs, if None)."""
-    if console is None:
-        console = Console()
-        if not console.is_terminal:  # CI log: rich would default to 80 columns and squeeze the table
-            console = Console(width=max(console.width, 140))
+    console = console or wide_console(140)
     console.print(results_table(summary, title))
     console.print(
         "success = mean over cases of per-case success rate (A² split score); 95% CI = Wilson on pooled "
@@ -131,6 +135,11 @@ def table4(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> Table:
     for row in table4_rows(summaries, with_ci):
         table.add_row(*row)
     return table
+
+
+def print_table4(summaries: list[Mapping[str, Any]], with_ci: bool = False, console: Console | None = None) -> None:
+    """Print :func:`table4` to ``console`` (a fresh one, wide enough for CI logs, if None)."""
+    (console or wide_console(120)).print(table4(summaries, with_ci))
 
 
 def table4_markdown(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> str:

@@ -148,9 +148,10 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action):
         if self._done:
             raise RuntimeError("the episode is over: call reset()")
-        if not self.action_space.contains(action) and not (np.ndim(action) == 0 and np.asarray(action) % 1 == 0):
+        value = np.asarray(action)
+        if value.ndim != 0 or value.dtype.kind not in "iuf" or not float(value).is_integer():
             raise ValueError(f"action must be an integer proposal index in [0, {self.num_proposals}), got {action!r}")
-        a = int(action)
+        a = int(value)
         if not 0 <= a < self.num_proposals:
             raise ValueError(f"proposal index {a} out of range [0, {self.num_proposals})")
         n = len(self.proposals)

@@ -14,11 +14,11 @@ oracle's pick (best-scored positive). Instructions with no positive candidate ar
 Pick scenes hold 6, 9, 12 or 15 objects (:data:`PICK_OBJECT_COUNTS`) so later, decluttered
 decision states are covered too.
 
-One ``{task}_XXXXXX.npz`` per scene (existing files are kept: a stopped run resumes), then
-``summary.json``. Run::
+One ``{task}_XXXXXXX.npz`` per scene (existing files are kept: a stopped run resumes), then
+``summary_{task}.json``. The shipped checkpoint's data::
 
-    python -m policies.alignment.data --task pick --scenes 600 --seed 700000 --out data/alignment
-    python -m policies.alignment.data --task place --scenes 300 --seed 800000 --out data/alignment
+    python -m policies.alignment.data --task pick --scenes 700 --seed 700000 --out data/alignment
+    python -m policies.alignment.data --task place --scenes 350 --seed 800000 --out data/alignment
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--task", choices=sorted(TASK_ENV), required=True)
     ap.add_argument("--out", default="data/alignment", help="output folder (git-ignored)")
-    ap.add_argument("--scenes", type=int, default=600)
+    ap.add_argument("--scenes", type=int, default=700)
     ap.add_argument("--seed", type=int, default=700000, help="scene i uses env seed SEED + i")
     ap.add_argument("--workers", type=int, default=2, help="processes (one simulator each)")
     ap.add_argument("--instructions", type=int, default=12, help="instructions sampled per scene")

@@ -44,12 +44,17 @@ class BCData:
             p[:n] = d["proposals"]
             m = np.zeros(k, np.float32)
             m[:n] = 1
-            props.append(p), pmask.append(m), pts.append(d["points"]), ptmask.append(d["point_mask"])
+            props.append(p)
+            pmask.append(m)
+            pts.append(d["points"])
+            ptmask.append(d["point_mask"])
             tasks.append(str(d["task"]))
             for text, pos, c in zip(d["texts"], d["positives"], d["choices"]):
                 pp = np.zeros(k, np.float32)
                 pp[:n] = pos
-                self.scene.append(s), self.emb.append(embed_instruction(str(text))), self.pos.append(pp)
+                self.scene.append(s)
+                self.emb.append(embed_instruction(str(text)))
+                self.pos.append(pp)
                 self.choice.append(int(c))
         self.props, self.pmask = torch.tensor(np.stack(props)), torch.tensor(np.stack(pmask))
         self.points, self.point_mask = torch.tensor(np.stack(pts)), torch.tensor(np.stack(ptmask))
