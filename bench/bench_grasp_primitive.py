@@ -1,9 +1,11 @@
-"""Grasp-primitive wall time vs. its physics-only floor (targets: median ≤ 0.3 s).
+"""Grasp-primitive wall time against its physics floor (target ≤ 5× the floor; moonshot ≤ 3×).
 
-For each attempt the script records the primitive's wall time (IK planning, control, contact
-checks) and the number of 20 Hz control steps it used, then replays the same number of control steps
-with a constant joint target (ManiSkill controller + PhysX only) and of bare ``scene.step`` calls.
-Run: ``.venv/bin/python bench/bench_grasp_primitive.py [--scenes 6]``
+For the top 3 analytic proposals of ``--scenes`` fresh seen scenes, each from the same reset state:
+the primitive's wall time (IK planning, drive targets, contact checks, physics), the number of
+20 Hz control steps it ran, and its physics floor — the same drive targets replayed from the same
+start state with nothing but ``px.step()`` timed (``physics_floor.py``).
+Run: ``.venv/bin/python bench/bench_grasp_primitive.py [--scenes 6]``; before / after in one run:
+``.venv/bin/python bench/compare_revisions.py --base REV bench/bench_grasp_primitive.py``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import statistics
 import time
 
 import gymnasium as gym
-import numpy as np
+from physics_floor import ControlRecorder, replay_physics, summary
 
 import graspenvs  # noqa: F401
 from grasp_models.registry import make_proposer
@@ -27,37 +29,32 @@ def main() -> None:
     env = gym.make("graspenvs/ClutterPick-v0")
     base = env.unwrapped
     proposer = make_proposer("antipodal")
-    prim, ctrl_floor, phys_floor, steps, reasons = [], [], [], [], []
+    prim, floor, steps, reasons = [], [], [], []
     for seed in range(args.scenes):
         obs, _ = env.reset(seed=seed)
         v = obs["valid"] > 0
         grasps = proposer.propose(obs["points"][v], segmentation=obs["segmentation"][v])
         for i in range(min(3, len(grasps))):  # the top 3 proposals, each from the same start state
             env.reset(seed=seed)
+            start = base.get_state_dict()
             grasp = parse_grasp_action(grasps.action(i))
-            n0 = base.control_steps
-            t0 = time.perf_counter()
-            out = execute_grasp(base, grasp)
-            prim.append(time.perf_counter() - t0)
-            n = base.control_steps - n0
-            steps.append(n)
+            with ControlRecorder(base) as rec:
+                t0 = time.perf_counter()
+                out = execute_grasp(base, grasp)
+                prim.append(time.perf_counter() - t0)
             reasons.append(out.failure_reason or "lifted")
-            q = base.agent.robot.get_qpos()[0, :7].clone()
-            t0 = time.perf_counter()
-            for _ in range(n):
-                base.control_step(q, 1.0)
-            ctrl_floor.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            for _ in range(n * base._sim_steps_per_control):
-                base.scene.step()
-            phys_floor.append(time.perf_counter() - t0)
-    med = statistics.median
-    print(f"attempts: {len(prim)}  outcomes: { {r: reasons.count(r) for r in set(reasons)} }")
-    print(f"control steps per primitive: median {med(steps):.0f} (20 Hz, 5 physics steps each)")
-    print(f"grasp primitive wall time : median {med(prim):.3f} s  p90 {np.percentile(prim, 90):.3f} s  (target ≤ 0.3 s)")
-    print(f"controller+physics floor  : median {med(ctrl_floor):.3f} s  (same control steps, constant target)")
-    print(f"bare physics floor        : median {med(phys_floor):.3f} s  (scene.step only)")
-    print(f"primitive / controller floor = {med(prim) / med(ctrl_floor):.2f}x")
+            if not rec.targets:
+                prim.pop()  # unreachable: planned, never moved; no physics to compare with
+                continue
+            steps.append(len(rec.targets))
+            floor.append(replay_physics(base, start, rec.targets))
+    ratio = [p / f for p, f in zip(prim, floor)]
+    print(f"attempts: {len(reasons)}  outcomes: { {r: reasons.count(r) for r in sorted(set(reasons))} }")
+    print(f"control steps per executed primitive: median {statistics.median(steps):.0f} "
+          f"(20 Hz, {base._sim_steps_per_control} physics steps each)")
+    print(summary("grasp primitive wall time ", prim))
+    print(summary("physics floor (px.step)   ", floor))
+    print(f"primitive / physics floor: median {statistics.median(ratio):.2f}x  (target ≤ 5x, moonshot ≤ 3x)")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,11 @@
-"""Place-primitive wall time vs. its controller+physics floor (target: median ≤ 0.6 s).
+"""Place-primitive wall time against its physics floor (median ≤ 0.6 s; ≤ 5× the floor).
 
 On the committed place cases (seen split), with the oracle's candidate: the place primitive alone
 (IK planning, carry, contact-checked descent, open, retreat), the whole place step (primitive + park
-+ settle + relation verdict), and the same number of 20 Hz control steps replayed with a constant
-joint target (ManiSkill controller + PhysX only).
-Run: ``.venv/bin/python bench/bench_place_primitive.py [--cases 20]``
++ settle + relation verdict + observation), and the primitive's physics floor — the same drive
+targets replayed from the same start state, only ``px.step()`` timed (``physics_floor.py``).
+Run: ``.venv/bin/python bench/bench_place_primitive.py [--cases 20]``; before / after in one run:
+``.venv/bin/python bench/compare_revisions.py --base REV bench/bench_place_primitive.py``.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import time
 
 import gymnasium as gym
 import numpy as np
+from physics_floor import ControlRecorder, replay_physics, summary
 
 import graspenvs  # noqa: F401
 from grasp_models.registry import make_place_proposer
@@ -38,30 +40,26 @@ def main() -> None:
                                  rng=np.random.default_rng(0), held_index=info["held_index"])
         policy.reset(seed=0)
         action = cands.action(policy.act(obs, cands, info))
-        n0 = base.control_steps
-        t0 = time.perf_counter()
-        execute_place(base, info["held_index"], parse_place_action(action))
-        prim.append(time.perf_counter() - t0)
-        n = base.control_steps - n0
-        steps.append(n)
+        start = base.get_state_dict()
+        with ControlRecorder(base) as rec:
+            t0 = time.perf_counter()
+            execute_place(base, info["held_index"], parse_place_action(action))
+            prim.append(time.perf_counter() - t0)
+        steps.append(len(rec.targets))
+        floor.append(replay_physics(base, start, rec.targets))
         env.reset(seed=0, options={"scene": case})  # the whole step, from the same start state
         t0 = time.perf_counter()
         _, _, _, _, info = env.step(action)
         step.append(time.perf_counter() - t0)
         ok += bool(info["success"])
-        q = base.agent.robot.get_qpos()[0, :7].clone()
-        t0 = time.perf_counter()
-        for _ in range(n):
-            base.control_step(q, 1.0)
-        floor.append(time.perf_counter() - t0)
     med = statistics.median
     print(f"places: {len(prim)}  oracle successes: {ok}")
     print(f"control steps per place primitive: median {med(steps):.0f} (20 Hz, 5 physics steps each)")
-    print(f"place primitive wall time : median {med(prim):.3f} s  p90 {np.percentile(prim, 90):.3f} s  (target ≤ 0.6 s)")
-    print(f"whole place step          : median {med(step):.3f} s  p90 {np.percentile(step, 90):.3f} s  "
-          "(primitive + park + settle + verdict + observation)")
-    print(f"controller+physics floor  : median {med(floor):.3f} s  (same control steps, constant target)")
-    print(f"primitive / controller floor = {med(prim) / med(floor):.2f}x")
+    print(summary("place primitive wall time", prim) + "  (target ≤ 0.6 s)")
+    print(summary("whole place step         ", step) + "  (primitive + park + settle + verdict + observation)")
+    print(summary("physics floor (px.step)  ", floor))
+    ratio = [p / f for p, f in zip(prim, floor) if f > 0]  # f = 0: unreachable, nothing moved
+    print(f"primitive / physics floor: median {med(ratio):.2f}x  (target ≤ 5x)")
 
 
 if __name__ == "__main__":

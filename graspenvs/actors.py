@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 import sapien
 import trimesh
@@ -16,6 +18,12 @@ LINEAR_DAMPING = 0.05
 RESTITUTION = 0.0
 
 
+@lru_cache(maxsize=4096)
+def mesh_volume(path: str) -> float:
+    """Volume (m³) of a mesh file, read once per process (mesh folders are named by a content hash)."""
+    return float(trimesh.load(path, force="mesh").volume)
+
+
 def build_object(scene, spec: ObjectSpec, name: str, initial_pose: sapien.Pose) -> Actor:
     """A dynamic actor with one convex collision shape per part and the coloured visual mesh.
 
@@ -23,7 +31,7 @@ def build_object(scene, spec: ObjectSpec, name: str, initial_pose: sapien.Pose) 
     """
     visual, parts = mesh_paths(spec)
     scale = [float(spec.geometry.get("scale", 1.0))] * 3
-    volumes = [float(trimesh.load(p, force="mesh").volume) * scale[0] ** 3 for p in parts]
+    volumes = [mesh_volume(str(p)) * scale[0] ** 3 for p in parts]
     density = spec.mass / max(sum(volumes), 1e-9)
     material = sapien.pysapien.physx.PhysxMaterial(
         static_friction=spec.friction, dynamic_friction=spec.friction, restitution=RESTITUTION)

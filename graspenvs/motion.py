@@ -4,17 +4,20 @@ ManiSkill's ``pd_ee_pose`` controller re-solves IK from the current joints at ev
 when IK fails, silently keeps the old target (platform-notes). We instead solve the whole straight-line
 path *before* moving (pinocchio IK through ManiSkill's :class:`Kinematics`, each waypoint seeded by the
 previous one), so an unreachable grasp is a clean failed attempt with the scene untouched, and then
-stream the joint targets to the ``pd_joint_pos`` controller. Nothing is rendered while moving.
+play the joint targets back straight on the articulation's PhysX drives (:class:`JointDrives`), one
+set of targets per 20 Hz control step. Nothing is rendered while moving.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import sapien
 import torch
 from mani_skill.agents.controllers.utils.kinematics import Kinematics
+from mani_skill.utils.gym_utils import clip_and_scale_action
 from mani_skill.utils.structs import Pose
 
 from graspenvs.grasp_set import matrix_to_quat_wxyz
@@ -81,3 +84,53 @@ class ArmPlanner:
             q = q.clone()
             q[0, : sol.shape[0]] = sol
         return out
+
+
+@dataclass
+class JointDrives:
+    """The Panda's PhysX joint drives, set directly from numpy / torch targets (CPU backend).
+
+    ManiSkill's ``pd_joint_pos`` controller (arm: absolute targets, no interpolation; gripper: one
+    normalised action mapped to [FINGER_LOWER, FINGER_UPPER] m and mirrored on both fingers) ends in
+    exactly these ``set_drive_target`` calls; going through it costs ~0.5 ms of batched-torch
+    bookkeeping per control step, several times the physics of the step on this scene
+    (``bench/bench_grasp_primitive.py``). Targets are rounded to float32 as the controller does, so
+    the simulated motion is the same bit for bit.
+    """
+
+    arm: list            # sapien.physx.PhysxArticulationJoint, the 7 arm joints
+    fingers: list        # the 2 finger joints
+    gripper_low: torch.Tensor = field(repr=False)
+    gripper_high: torch.Tensor = field(repr=False)
+
+    @classmethod
+    def for_agent(cls, agent) -> JointDrives:
+        arm = agent.controller.controllers["arm"]
+        grip = agent.controller.controllers["gripper"]
+        if arm.config.interpolate or arm.config.use_delta or arm.config.normalize_action:
+            raise ValueError("JointDrives replays absolute, non-interpolated arm joint targets only")
+        return cls([j._objs[0] for j in arm.joints], [j._objs[0] for j in grip.joints],
+                   grip.action_space_low, grip.action_space_high)
+
+    def finger_target(self, gripper: float) -> float:
+        """Finger joint target (m per finger) for a normalised gripper action in [-1, 1] (clipped)."""
+        return _finger_target(float(gripper), float(self.gripper_low[0]), float(self.gripper_high[0]))
+
+    def set_targets(self, arm_qpos, gripper: float) -> None:
+        """Drive targets for the 7 arm joints (rad; torch or numpy) and the gripper (normalised)."""
+        q = torch.as_tensor(arm_qpos).reshape(-1).to(torch.float32).tolist()
+        if len(q) != len(self.arm):
+            raise ValueError(f"expected {len(self.arm)} arm joint targets, got {len(q)}")
+        for joint, target in zip(self.arm, q):
+            joint.set_drive_target(target)
+        g = self.finger_target(gripper)
+        for joint in self.fingers:
+            joint.set_drive_target(g)
+
+
+@lru_cache(maxsize=64)
+def _finger_target(gripper: float, low: float, high: float) -> float:
+    # ManiSkill's clip_and_scale_action in float32, as its gripper controller computes it.
+    t = torch.tensor([[gripper]], dtype=torch.float32)
+    lo, hi = torch.tensor([low], dtype=torch.float32), torch.tensor([high], dtype=torch.float32)
+    return float(clip_and_scale_action(t, lo, hi)[0, 0])

@@ -98,9 +98,15 @@ def test_observation_matches_space_and_segmentation_is_object_indices(small_env)
     on_table = [i for i in range(len(info["object_ids"])) if i not in small_env.unwrapped.removed]
     assert set(np.unique(seg)) - {-1} <= set(on_table)
     assert len(set(np.unique(seg)) - {-1}) >= max(1, len(on_table) // 2)  # most objects are seen
-    pts = obs["points"][obs["valid"] > 0][seg >= 0]
-    centre = np.asarray(small_env.unwrapped.pile_center)
-    assert np.all(np.linalg.norm(pts[:, :2] - centre, axis=1) < 0.32) and np.all(pts[:, 2] > -0.01)
+    from graspenvs.tasks.clutter_base import bounding_radius
+
+    base = small_env.unwrapped
+    pts = obs["points"][obs["valid"] > 0]
+    for i in set(np.unique(seg)) - {-1}:  # an object's points lie around it, the object near the pile
+        p = pts[seg == i]
+        reach = base.on_table_max_dist + bounding_radius(base.specs[i]) + 0.01
+        assert np.all(np.linalg.norm(p[:, :2] - np.asarray(base.view_center), axis=1) < reach)
+        assert np.all(p[:, 2] > -0.01)
     assert info["instruction"] == obs["instruction"] and len(info["target_indices"]) >= 1
 
 

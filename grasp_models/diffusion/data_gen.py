@@ -10,8 +10,11 @@ candidate grasps are drawn from
 * random grasps: a TCP near a random object point, a random approach in the upper hemisphere.
 
 Each candidate is executed with the env's grasp primitive from the **same restored state**
-(``BaseEnv.get_state_dict`` / ``set_state_dict`` + the robot parked and its controller reset: 0.08 s a
-grasp against 0.5 s for a scene reset, identical outcomes — see ``tests/test_diffusion.py``). A
+(``BaseEnv.get_state_dict`` / ``set_state_dict`` + the robot parked and its controller reset: 0.3 ms,
+against ~0.3 s for a scene rebuild). The labels are a deterministic function of the scene seed (each
+scene is built afresh, then the same restore / execute sequence runs; ``tests/test_diffusion.py``).
+A restore is not bit-identical to the first visit of the state — PhysX keeps contact caches — so a
+grasp on the edge of holding may label differently at another position in the sequence. A
 positive is an object lifted and held after the lift.
 
 One ``scene_XXXXX.npz`` per scene (arrays documented in :func:`generate_scene`) and ``summary.json``.

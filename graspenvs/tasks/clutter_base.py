@@ -8,6 +8,8 @@ queries, and the segmentation map. Tasks subclass it and fill in the episode hoo
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import sapien
 import torch
@@ -17,9 +19,10 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs import Actor
+from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
 from graspenvs.actors import build_object
-from graspenvs.motion import ArmPlanner
+from graspenvs.motion import ArmPlanner, JointDrives
 from graspenvs.objects import load_catalogue
 from graspenvs.scene import ClutterScene
 
@@ -29,8 +32,37 @@ READY_QPOS = np.array([0.0, np.pi / 8, 0.0, -5 * np.pi / 8, 0.0, 3 * np.pi / 4, 
 # PARK: arm folded back towards its base, out of the cameras' view and of falling objects.
 PARK_QPOS = np.array([0.0, -0.9, 0.0, -2.9, 0.0, 2.0, np.pi / 4, 0.04, 0.04])
 ROBOT_BASE_POSE = sapien.Pose(p=[-0.615, 0.0, 0.0])
+# PhysX contact offset (m): shapes closer than this get contact pairs. ManiSkill's default, 0.02, makes
+# every shape of a settled pile a pair with its neighbours' shapes; 0.01 halves the time of a grasp
+# primitive and of settling (``bench/bench_grasp_primitive.py``) and still exceeds what any body here
+# moves in one 10 ms physics step (the hand moves ≤ 0.5 m/s, i.e. ≤ 5 mm a step).
+CONTACT_OFFSET = 0.01
 # Removed objects wait here as kinematic bodies, far outside the cameras' view (metres).
 PARKING_ORIGIN = np.array([0.0, 3.0, 0.5])
+
+
+_HEAP_FROZEN = False
+
+
+def freeze_long_lived_heap() -> None:
+    """Move what is alive now (imports, torch, the first scene) to gc's permanent generation, once.
+
+    ManiSkill's ``_clear`` runs a full ``gc.collect()`` at every scene rebuild (every reset here) to
+    release GPU memory; with torch and ManiSkill loaded that scans ~300 000 objects, 0.1–0.3 s per
+    reset on this CPU. Frozen objects are skipped by the collector (``gc.freeze``), so the same call
+    then scans only what was created since; scenes are still freed (by reference counting, and by
+    the collector for anything newer than the freeze).
+    """
+    global _HEAP_FROZEN
+    if not _HEAP_FROZEN:
+        gc.collect()
+        gc.freeze()
+        _HEAP_FROZEN = True
+
+
+def contact_force(contact, timestep: float) -> float:
+    """Magnitude (N) of a PhysX contact: the summed point impulses over the physics time step."""
+    return sum(np.linalg.norm(pt.impulse) for pt in contact.points) / timestep
 
 
 def bounding_radius(spec) -> float:
@@ -101,8 +133,14 @@ class ClutterTableEnv(BaseEnv):
         self.control_steps = 0  # 20 Hz control steps executed by primitives since construction
         self._scene_options: ClutterScene | None = None
         super().__init__(*args, robot_uids=robot_uids, reconfiguration_freq=1, **kwargs)
+        freeze_long_lived_heap()
 
     # ------------------------------------------------------------------ ManiSkill configuration
+    @property
+    def _default_sim_config(self) -> SimConfig:
+        # 100 Hz physics, 20 Hz control (ManiSkill's defaults); pass sim_config=... to override.
+        return SimConfig(scene_config=SceneConfig(contact_offset=CONTACT_OFFSET))
+
     @property
     def _default_sensor_configs(self):
         cx, cy = self.view_center
@@ -154,6 +192,7 @@ class ClutterTableEnv(BaseEnv):
         hand = next(link for link in agent.robot.get_links() if link.name == "panda_hand")
         self._hand_entity = hand._objs[0].entity
         self._object_entities = {o._objs[0]: i for i, o in enumerate(self.objects)}
+        self._drives = JointDrives.for_agent(agent)
 
     def _sample_specs(self) -> list:
         """The catalogue objects of a fresh scene (scene object index = list index)."""
@@ -327,19 +366,18 @@ class ClutterTableEnv(BaseEnv):
                 return step
         return max_steps
 
-    def control_step(self, arm_qpos: torch.Tensor, gripper: float) -> None:
-        """One 20 Hz control step: joint targets for the 7 arm joints + a normalised gripper action."""
-        action = torch.cat([arm_qpos.reshape(-1).float(), torch.tensor([gripper], dtype=torch.float32)])
-        # BaseEnv._step_action without its action-space checks, which do not exist yet while the
-        # constructor's first reset runs (a place task grasps its object during reset).
-        self.agent.set_action(action[None])
-        self._before_control_step()
+    def control_step(self, arm_qpos, gripper: float) -> None:
+        """One 20 Hz control step: joint targets for the 7 arm joints (rad) + a normalised gripper action.
+
+        The targets go straight onto the articulation's PhysX drives (:class:`JointDrives`), then
+        ``_sim_steps_per_control`` bare physics steps run. This is what ManiSkill's ``pd_joint_pos``
+        controller does with a non-interpolating arm and the mimic gripper (same targets, same
+        float32 rounding, same drives), without its batched-torch bookkeeping around every step.
+        """
+        self._drives.set_targets(arm_qpos, gripper)
+        step = self.scene.px.step
         for _ in range(self._sim_steps_per_control):
-            self.agent.before_simulation_step()
-            self._before_simulation_step()
-            self.scene.step()
-            self._after_simulation_step()
-        self._after_control_step()
+            step()
         self.control_steps += 1
 
     def tcp_position(self) -> np.ndarray:
@@ -352,10 +390,15 @@ class ClutterTableEnv(BaseEnv):
     def object_heights(self) -> np.ndarray:
         return np.array([float(o.pose.p[0, 2]) for o in self.objects])
 
-    def _contacts(self):
-        for c in self.scene.get_contacts():
-            f = sum(np.linalg.norm(pt.impulse) for pt in c.points) / self.scene.timestep
-            yield c.bodies[0].entity, c.bodies[1].entity, f
+    def _contacts(self, involving=None):
+        """(entity a, entity b, force N) of the current contacts; with ``involving`` (a set of entities),
+        only the contacts that touch one of them (the impulses of the others are never summed)."""
+        dt = self.scene.timestep
+        for c in self.scene.px.get_contacts():
+            a, b = c.bodies[0].entity, c.bodies[1].entity
+            if involving is not None and a not in involving and b not in involving:
+                continue
+            yield a, b, contact_force(c, dt)
 
     def contacts_of(self, i: int, min_force: float = 0.05) -> dict[str, float]:
         """Contact forces (N) on scene object ``i``, summed per partner.
@@ -368,7 +411,7 @@ class ClutterTableEnv(BaseEnv):
         table, ground = self.table_scene.table._objs[0], self.table_scene.ground._objs[0]
         robot = {link._objs[0].entity for link in self.agent.robot.get_links()}
         out: dict[str, float] = {}
-        for a, b, f in self._contacts():
+        for a, b, f in self._contacts({me}):
             other = b if a is me else a if b is me else None
             if other is None or f < min_force:
                 continue
@@ -394,15 +437,15 @@ class ClutterTableEnv(BaseEnv):
     def palm_contact_force(self) -> float:
         """Largest contact force (N) on the hand body (not the fingers) against a scene object."""
         worst = 0.0
-        for a, b, f in self._contacts():
-            if self._hand_entity in (a, b) and (a in self._object_entities or b in self._object_entities):
+        for a, b, f in self._contacts({self._hand_entity}):
+            if a in self._object_entities or b in self._object_entities:
                 worst = max(worst, f)
         return worst
 
     def objects_between_fingers(self, min_force: float = 0.5) -> list[int]:
         """Scene object indices touched by both fingers with at least ``min_force`` N each."""
         touched: list[dict[int, float]] = [{}, {}]
-        for a, b, f in self._contacts():
+        for a, b, f in self._contacts(set(self._finger_entities)):
             for k, finger in enumerate(self._finger_entities):
                 other = b if a is finger else a if b is finger else None
                 if other is not None and other in self._object_entities and f >= min_force:
