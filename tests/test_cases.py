@@ -56,7 +56,5 @@ def test_case_poses_are_settled(small_env):
     small_env.reset(seed=0, options={"scene": case})
     now = np.array([o.pose.p[0].numpy() for o in small_env.unwrapped.objects])
     stored = np.asarray(case.poses)[:, :3]
-    # Settled under PhysX contact offset 0.02 m; re-settling under today's 0.01 m moves one object of
-    # this case 6 mm. Unsettled (mid-drop) poses would move by centimetres.
-    assert np.max(np.linalg.norm(now - stored, axis=1)) < 0.01  # metres
+    assert np.max(np.linalg.norm(now - stored, axis=1)) < 0.005  # metres
     assert small_env.unwrapped.instruction_text == case.instruction

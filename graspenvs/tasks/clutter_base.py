@@ -19,7 +19,6 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs import Actor
-from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
 from graspenvs.actors import build_object
 from graspenvs.motion import ArmPlanner, JointDrives
@@ -32,11 +31,6 @@ READY_QPOS = np.array([0.0, np.pi / 8, 0.0, -5 * np.pi / 8, 0.0, 3 * np.pi / 4, 
 # PARK: arm folded back towards its base, out of the cameras' view and of falling objects.
 PARK_QPOS = np.array([0.0, -0.9, 0.0, -2.9, 0.0, 2.0, np.pi / 4, 0.04, 0.04])
 ROBOT_BASE_POSE = sapien.Pose(p=[-0.615, 0.0, 0.0])
-# PhysX contact offset (m): shapes closer than this get contact pairs. ManiSkill's default, 0.02, makes
-# every shape of a settled pile a pair with its neighbours' shapes; 0.01 halves the time of a grasp
-# primitive and of settling (``bench/bench_grasp_primitive.py``) and still exceeds what any body here
-# moves in one 10 ms physics step (the hand moves ≤ 0.5 m/s, i.e. ≤ 5 mm a step).
-CONTACT_OFFSET = 0.01
 # Removed objects wait here as kinematic bodies, far outside the cameras' view (metres).
 PARKING_ORIGIN = np.array([0.0, 3.0, 0.5])
 
@@ -136,11 +130,6 @@ class ClutterTableEnv(BaseEnv):
         freeze_long_lived_heap()
 
     # ------------------------------------------------------------------ ManiSkill configuration
-    @property
-    def _default_sim_config(self) -> SimConfig:
-        # 100 Hz physics, 20 Hz control (ManiSkill's defaults); pass sim_config=... to override.
-        return SimConfig(scene_config=SceneConfig(contact_offset=CONTACT_OFFSET))
-
     @property
     def _default_sensor_configs(self):
         cx, cy = self.view_center
