@@ -3,7 +3,8 @@
 Wall times differ ~3× between machines of this kind on different days, so before / after figures
 are only comparable when measured in one run. The bench script is always the working tree's; only
 the packages it imports (``graspenvs``, ``grasp_models``, ``policies``, ``eval``) come from ``--base``
-(``git archive`` into a temporary folder put first on ``PYTHONPATH``).
+(``git archive`` into a temporary folder put first on ``PYTHONPATH``). The script sees
+``GRASPENVS_BENCH_LABEL`` = ``base`` or ``working-tree`` (e.g. to keep the two runs' outputs apart).
 
 Run: ``.venv/bin/python bench/compare_revisions.py --base HEAD~3 bench/bench_grasp_primitive.py --scenes 6``
 """
@@ -27,7 +28,7 @@ def checkout(rev: str, into: Path) -> None:
 
 
 def run(script: str, args: list[str], package_root: Path | None) -> int:
-    env = dict(os.environ)
+    env = dict(os.environ, GRASPENVS_BENCH_LABEL="base" if package_root is not None else "working-tree")
     if package_root is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(package_root), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     return subprocess.run([sys.executable, script, *args], env=env, cwd=ROOT).returncode
@@ -36,7 +37,7 @@ def run(script: str, args: list[str], package_root: Path | None) -> int:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", required=True, help="git revision to measure first (e.g. a commit before a change)")
-    ap.add_argument("script", help="bench script of the working tree, e.g. bench/bench_pick_episode.py")
+    ap.add_argument("script", help="bench script of the working tree, e.g. bench/bench_episode.py")
     ap.add_argument("args", nargs=argparse.REMAINDER, help="arguments for the bench script")
     a = ap.parse_args()
     rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", a.base], check=True,
