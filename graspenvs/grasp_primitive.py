@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from graspenvs.grasp_set import PANDA_MAX_WIDTH, quat_wxyz_to_matrix
+from graspenvs.grasp_set import PANDA_MAX_WIDTH, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from graspenvs.motion import gripper_action, straight_line
 
 PREGRASP_OFFSET = 0.10      # m behind the grasp pose along the approach axis
@@ -37,7 +37,10 @@ MAX_CONVERGE_STEPS = 10     # control steps allowed for the PD arm to catch up a
 # attempt ("unreachable"), a pose outside it is an error.
 WORKSPACE_LOW = np.array([-0.50, -0.50, -0.005])
 WORKSPACE_HIGH = np.array([0.40, 0.50, 0.50])
-QUAT_NORM_TOLERANCE = 1e-2
+# Every element of the action space is a valid action (Gymnasium's contract): a quaternion of any
+# norm ≥ MIN_QUAT_NORM is normalised; only (near-)zero ones are refused. A Box(-1, 1) sample has a
+# norm below 1e-6 with probability ~1e-25.
+MIN_QUAT_NORM = 1e-6
 
 FAILURE_REASONS = ("unreachable", "collision", "empty", "slipped")
 
@@ -49,6 +52,10 @@ class GraspAction:
     position: np.ndarray
     rotation: np.ndarray
     width: float
+
+    def as_action(self) -> list[float]:
+        """The normalised env action this grasp executes: ``[x, y, z, qw, qx, qy, qz, width]``."""
+        return [*map(float, self.position), *map(float, matrix_to_quat_wxyz(self.rotation)), float(self.width)]
 
 
 @dataclass(frozen=True)
@@ -62,10 +69,11 @@ class GraspOutcome:
 
 def split_pose_action(action, kind: str, last: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Shared checks of a pose action ``[x, y, z, qw, qx, qy, qz(, last)]``: (the vector, position, unit wxyz
-    quaternion). ``kind`` ("grasp" / "place") and ``last`` (the 8th number's name) only word the errors.
+    quaternion — the given one divided by its norm). ``kind`` ("grasp" / "place") and ``last`` (the 8th
+    number's name) only word the errors.
 
     Raises:
-        ValueError: not 7 or 8 numbers, NaN/inf, or a zero or non-unit quaternion (tolerance 1e-2).
+        ValueError: not 7 or 8 numbers, NaN/inf, or a quaternion of norm below ``MIN_QUAT_NORM``.
     """
     a = np.asarray(action, dtype=np.float64).reshape(-1)
     if a.shape[0] not in (7, 8):
@@ -74,19 +82,21 @@ def split_pose_action(action, kind: str, last: str) -> tuple[np.ndarray, np.ndar
         raise ValueError(f"{kind} action contains NaN or inf: {a.tolist()}")
     p, q = a[:3], a[3:7]
     n = np.linalg.norm(q)
-    if n < 1e-6:
-        raise ValueError(f"{kind} quaternion is zero; expected a unit quaternion in wxyz order")
-    if abs(n - 1.0) > QUAT_NORM_TOLERANCE:
-        raise ValueError(f"{kind} quaternion must be unit length (wxyz), got norm {n:.4f}")
+    if n < MIN_QUAT_NORM:
+        raise ValueError(f"{kind} quaternion has norm {n:.2g} < {MIN_QUAT_NORM}: no rotation to normalise "
+                         "(expected a quaternion in wxyz order)")
     return a, p, q / n
 
 
 def parse_grasp_action(action) -> GraspAction:
     """Validate an env action ``[x, y, z, qw, qx, qy, qz(, width)]`` and return a :class:`GraspAction`.
 
+    The quaternion (wxyz) is normalised; a width of 0 (or a 7-number action) means "fully open".
+    Every element of the env's action space passes.
+
     Raises:
-        ValueError: wrong shape, NaN/inf, zero or non-unit quaternion (tolerance 1e-2), a position
-            outside the workspace box, or a width outside [0, 0.08] m. A width of 0 means "fully open".
+        ValueError: wrong shape, NaN/inf, a (near-)zero quaternion, a position outside the workspace
+            box, or a width outside [0, 0.08] m.
     """
     a, p, q = split_pose_action(action, "grasp", "width")
     if np.any(p < WORKSPACE_LOW) or np.any(p > WORKSPACE_HIGH):

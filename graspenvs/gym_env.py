@@ -28,6 +28,10 @@ POINT_LIMIT = 10.0  # m: point coordinates are clipped to ±this (pixels that se
 MAX_SCENE_OBJECTS = 1024  # upper bound of segmentation indices in the observation space
 
 
+# Wall-clock timings differ run to run: the wrapper moves them out of ``info`` (into
+# ``GraspEnvWrapper.last_timing``) so that the same seed and actions give identical infos.
+WALL_CLOCK_KEYS = frozenset({"attempt_time_s", "place_time_s"})
+
 RENDER_MODES = ("rgb_array", "human")
 RENDER_FPS = 1  # one rendered frame per primitive (a grasp attempt takes ~2 s of simulated time)
 
@@ -35,6 +39,11 @@ RENDER_FPS = 1  # one rendered frame per primitive (a grasp attempt takes ~2 s o
 def display_available() -> bool:
     """True when an X11 or Wayland display is reachable (``DISPLAY`` / ``WAYLAND_DISPLAY`` set)."""
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def available_render_modes() -> list[str]:
+    """``RENDER_MODES`` less ``"human"`` where no display is reachable."""
+    return [m for m in RENDER_MODES if m != "human" or display_available()]
 
 
 def check_render_mode(render_mode: str | None) -> None:
@@ -86,7 +95,14 @@ class GraspEnvWrapper(gym.Wrapper):
 
     Action: ``Box(8)``: a grasp ``[x, y, z, qw, qx, qy, qz, width]`` (see :class:`ClutterPickEnv`), or
     in a place phase a pose for the held object (see :class:`ClutterPlaceEnv`); ``info["phase"]``.
-    ``reset`` returns the task's ``task_info()`` as ``info``.
+    Every element of the box is a valid action: the quaternion is normalised (norm ≥ 1e-6), a place
+    uses its twist about world z, and a pose the arm cannot reach is a failed attempt
+    ("unreachable"); ``info["executed_action"]`` is the action as executed. NaN / inf, a zero
+    quaternion or a pose outside the box raise ``ValueError`` and change nothing.
+
+    ``reset`` returns the task's ``task_info()`` as ``info``. ``info`` holds no wall-clock values
+    (so equal seeds and actions give equal infos); the primitive's wall time is in
+    :attr:`last_timing` (``attempt_time_s``, ``place_time_s``).
 
     Rendering (``render_mode`` at ``gym.make``): ``"rgb_array"`` → ``render()`` returns the
     third-person camera as (512, 512, 3) uint8; ``"human"`` → SAPIEN's viewer window (needs a
@@ -99,6 +115,9 @@ class GraspEnvWrapper(gym.Wrapper):
     def __init__(self, env: gym.Env, privileged: bool = True):
         super().__init__(env)
         self.privileged = privileged
+        # The render modes this machine can serve ("human" needs a display; see check_render_mode).
+        self.metadata = {**self.metadata, "render_modes": available_render_modes()}
+        self.last_timing: dict[str, float] = {}
         base = env.unwrapped
         n = base.num_cameras * base.camera_width * base.camera_height
         obs_spaces: dict[str, spaces.Space] = {
@@ -136,12 +155,17 @@ class GraspEnvWrapper(gym.Wrapper):
             out["segmentation"] = seg
         return out
 
+    def _split_timing(self, info: dict[str, Any]) -> dict[str, Any]:
+        self.last_timing = {k: float(info[k]) for k in WALL_CLOCK_KEYS if k in info}
+        return {k: v for k, v in info.items() if k not in WALL_CLOCK_KEYS}
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, _ = self.env.reset(seed=seed, options=options)
-        return self._convert(obs), self.env.unwrapped.task_info()
+        return self._convert(obs), self._split_timing(self.env.unwrapped.task_info())
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(np.asarray(action))
+        info = self._split_timing(info)
         return self._convert(obs), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
     def render(self) -> np.ndarray | None:
@@ -199,6 +223,7 @@ def make_clutter_place(privileged: bool = True, **kwargs) -> gym.Env:
     """Entry point of ``graspenvs/ClutterPlace-v0`` (keyword arguments: see :class:`ClutterPlaceEnv`)."""
     from graspenvs.tasks.clutter_place import ClutterPlaceEnv
 
+    check_render_mode(kwargs.get("render_mode"))
     return GraspEnvWrapper(ClutterPlaceEnv(**cpu_defaults(kwargs)), privileged=privileged)
 
 
@@ -206,6 +231,7 @@ def make_clutter_pickplace(privileged: bool = True, **kwargs) -> gym.Env:
     """Entry point of ``graspenvs/ClutterPickPlace-v0`` (keyword arguments: see :class:`ClutterPickPlaceEnv`)."""
     from graspenvs.tasks.clutter_pickplace import ClutterPickPlaceEnv
 
+    check_render_mode(kwargs.get("render_mode"))
     return GraspEnvWrapper(ClutterPickPlaceEnv(**cpu_defaults(kwargs)), privileged=privileged)
 
 

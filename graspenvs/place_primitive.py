@@ -41,8 +41,6 @@ DESCENT_SPACING = 0.01     # m between descent waypoints (one per 20 Hz control 
 OPEN_STEPS = 6             # control steps to open the gripper
 CLOSED = gripper_action(-0.02)
 OPEN = gripper_action(0.08)
-PLACE_Z_MAX = 0.30         # m: highest surface a place may target
-YAW_TOLERANCE = 1e-2       # |qx|, |qy| above this: not a rotation about world z
 
 PLACE_FAILURES = ("unreachable", "dropped")
 
@@ -53,6 +51,10 @@ class PlaceAction:
 
     position: np.ndarray
     yaw: float
+
+    def as_action(self) -> list[float]:
+        """The normalised env action this place executes: ``[x, y, z, qw, 0, 0, qz, 0]`` (a pure yaw)."""
+        return [*map(float, self.position), *map(float, yaw_quat_wxyz(self.yaw)), 0.0]
 
 
 @dataclass(frozen=True)
@@ -70,23 +72,31 @@ def yaw_quat_wxyz(yaw: float) -> np.ndarray:
     return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
+def place_yaw(q_wxyz: np.ndarray) -> float:
+    """The twist (rad) about world +z of a unit quaternion (wxyz): its swing–twist decomposition's twist.
+
+    For a rotation about z it is that rotation's angle; tilts (swings about horizontal axes) are
+    dropped: the held object is set down upright, as it is held.
+    """
+    return float(2.0 * np.arctan2(q_wxyz[3], q_wxyz[0]))
+
+
 def parse_place_action(action) -> PlaceAction:
     """Validate ``[x, y, z, qw, qx, qy, qz(, ignored)]`` and return a :class:`PlaceAction`.
 
+    ``z`` is the height (m) of the surface to set the object on; the object's yaw is the quaternion's
+    twist about world z (:func:`place_yaw`). Every element of the env's action space passes; targets
+    the arm cannot reach (e.g. high above the table) are failed places ("unreachable").
+
     Raises:
-        ValueError: wrong length, NaN/inf, a non-unit quaternion or one that is not a pure yaw, a
-            position outside the workspace box (which lies inside the table top), or a target
-            surface higher than ``PLACE_Z_MAX``.
+        ValueError: wrong length, NaN/inf, a (near-)zero quaternion, or a position outside the
+            workspace box (which lies inside the table top).
     """
     _, p, q = split_pose_action(action, "place", "_")
-    if abs(q[1]) > YAW_TOLERANCE or abs(q[2]) > YAW_TOLERANCE:
-        raise ValueError(f"place quaternion {np.round(q, 3).tolist()} (wxyz) is not a rotation about world z")
-    if np.any(p[:2] < WORKSPACE_LOW[:2]) or np.any(p[:2] > WORKSPACE_HIGH[:2]) or p[2] < WORKSPACE_LOW[2]:
+    if np.any(p < WORKSPACE_LOW) or np.any(p > WORKSPACE_HIGH):
         raise ValueError(f"place position {np.round(p, 3).tolist()} m is outside the workspace box "
                          f"{WORKSPACE_LOW.tolist()} .. {WORKSPACE_HIGH.tolist()} (world frame)")
-    if p[2] > PLACE_Z_MAX:
-        raise ValueError(f"place surface height {p[2]:.3f} m is above PLACE_Z_MAX = {PLACE_Z_MAX} m")
-    return PlaceAction(p.copy(), float(2.0 * np.arctan2(q[3], q[0])))
+    return PlaceAction(p.copy(), place_yaw(q))
 
 
 def _rot_z(yaw: float) -> np.ndarray:

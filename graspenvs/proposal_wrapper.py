@@ -27,9 +27,6 @@ from graspenvs.proposals import (
 from graspenvs.text_embedding import EMBEDDING_DIM, embed_instruction
 
 ON_MASKED = ("error", "fail")
-# Wall-clock timings differ run to run: left out of the wrapper's info so that the same seed and
-# actions give identical infos (they stay in ``wrapper.last_info``, the underlying env's info).
-WALL_CLOCK_KEYS = frozenset({"attempt_time_s", "place_time_s"})
 
 
 class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -54,8 +51,7 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ================ ================ =========================================================
 
     Action: ``Discrete(K)``. Reward, termination and truncation: the underlying task's (1.0 on
-    success). ``info`` is the underlying env's (less its wall-clock timings, :data:`WALL_CLOCK_KEYS`)
-    plus ``num_proposals`` and ``invalid_choice``.
+    success). ``info`` is the underlying env's plus ``num_proposals`` and ``invalid_choice``.
 
     A masked index (``>= info["num_proposals"]``): with ``on_masked="fail"`` (default, so agents that
     cannot mask actions, like SB3's PPO and DQN, run unchanged) the step is a **failed decision**: no physics, reward 0, the observation unchanged,
@@ -134,8 +130,7 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return {key: value.copy() for key, value in self._last_out.items()}
 
     def _info(self, info: dict[str, Any], invalid: bool) -> dict[str, Any]:
-        out = {key: value for key, value in info.items() if key not in WALL_CLOCK_KEYS}
-        return {**out, "num_proposals": len(self.proposals), "invalid_choice": invalid}
+        return {**info, "num_proposals": len(self.proposals), "invalid_choice": invalid}
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -1,37 +1,46 @@
-"""The gymnasium contract (gymnasium.utils.env_checker), with one justified skip.
+"""The gymnasium contract: ``gymnasium.utils.env_checker.check_env`` in full, on what ``gym.make`` returns.
 
-Skipped: ``check_env``'s steps with ``action_space.sample()``. A ``Box`` cannot express "unit
-quaternion", so a sampled action is an invalid grasp and the env rightly raises ``ValueError``
-(tested in test_pick_env). Every other check of ``check_env`` runs below, and the passive step
-checker and step determinism run with valid grasp actions instead.
+Every sample of the ``Box(8)`` action space is a valid action (the quaternion is normalised, a
+pose out of reach is a failed attempt), so the checker's steps with ``action_space.sample()`` run
+unchanged, as do its step-determinism check (``info`` holds no wall-clock values) and its render
+checks for the modes this machine offers.
 """
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
+import pytest
 from conftest import top_down_action
 from gymnasium.utils import env_checker
-from gymnasium.utils.passive_env_checker import (
-    check_action_space,
-    check_observation_space,
-    env_reset_passive_checker,
-    env_step_passive_checker,
-)
+
+SMALL = {"num_objects": 4, "camera_width": 32, "camera_height": 32}
 
 
-def test_env_checker_suite(small_env):
-    env = small_env
-    check_action_space(env.action_space)
-    env_checker.check_space_limit(env.action_space, "action")
-    check_observation_space(env.observation_space)
-    env_checker.check_space_limit(env.observation_space, "observation")
-    env_checker.check_seed_deprecation(env)
-    env_checker.check_reset_return_info_deprecation(env)
-    env_checker.check_reset_return_type(env)
-    env_checker.check_reset_seed_determinism(env)
-    env_checker.check_reset_options(env)
-    env_reset_passive_checker(env, seed=0)
-    env_step_passive_checker(env, top_down_action(0.0, 0.0, 0.03))
+@pytest.mark.parametrize("env_id, kwargs", [
+    ("graspenvs/ClutterPick-v0", SMALL),
+    ("graspenvs/ClutterPlace-v0", {**SMALL, "num_objects": 3}),
+    ("graspenvs/ClutterPickPlace-v0", {**SMALL, "place_objects": 2}),
+])
+def test_gymnasium_check_env_in_full(env_id, kwargs):
+    env = gym.make(env_id, **kwargs)
+    try:
+        env_checker.check_env(env)
+    finally:
+        env.close()
+
+
+def test_every_sampled_action_is_accepted(small_env):
+    small_env.action_space.seed(0)
+    small_env.reset(seed=1)
+    for _ in range(12):
+        action = small_env.action_space.sample()
+        _, _, terminated, truncated, info = small_env.step(action)
+        executed = np.asarray(info["executed_action"])
+        np.testing.assert_allclose(executed[:3], action[:3], atol=1e-6)
+        assert abs(np.linalg.norm(executed[3:7]) - 1.0) < 1e-6
+        if terminated or truncated:
+            small_env.reset(seed=1)
 
 
 def test_step_determinism_with_valid_action(small_env):
@@ -42,8 +51,8 @@ def test_step_determinism_with_valid_action(small_env):
     o2, r2, te2, tr2, i2 = small_env.step(action)
     assert env_checker.data_equivalence(o1, o2, exact=True)
     assert (r1, te1, tr1) == (r2, te2, tr2)
-    i1.pop("attempt_time_s"), i2.pop("attempt_time_s")  # wall-clock time differs by nature
-    assert i1 == i2
+    assert i1 == i2  # no wall-clock values in info ...
+    assert small_env.get_wrapper_attr("last_timing")["attempt_time_s"] > 0  # ... they are here
 
 
 def test_action_space_bounds_and_dtype(small_env):

@@ -278,3 +278,48 @@ def test_ycb_present(tmp_path, monkeypatch):
     visual, parts = mesh_paths(apple)
     assert visual == root / "models" / "013_apple" / "textured.obj"
     assert parts == [root / "models" / "013_apple" / "collision.ply"]
+
+
+def _mini_ycb(root: Path) -> None:
+    """Three generated meshes in ManiSkill's YCB layout: models/<id>/{textured.obj, collision.ply}."""
+    import trimesh
+
+    shapes = {"011_banana": trimesh.creation.box((0.16, 0.04, 0.035)),
+              "013_apple": trimesh.creation.icosphere(subdivisions=1, radius=0.035),
+              "025_mug": trimesh.creation.cylinder(radius=0.04, height=0.09, sections=10)}
+    info = {}
+    for mid, mesh in shapes.items():
+        d = root / "models" / mid
+        d.mkdir(parents=True)
+        mesh.export(d / "textured.obj")
+        mesh.convex_hull.export(d / "collision.ply")
+        lo, hi = mesh.bounds
+        info[mid] = {"bbox": {"min": lo.tolist(), "max": hi.tolist()}, "scales": [1.0], "density": 600}
+    (root / "info_pick_v0.json").write_text(json.dumps(info))
+
+
+def test_ycb_object_set_runs_a_pick_episode(tmp_path, monkeypatch):
+    import gymnasium as gym
+    from conftest import top_down_action
+
+    from graspenvs.scene import ClutterScene
+
+    root = tmp_path / "mani_skill2_ycb"
+    _mini_ycb(root)
+    monkeypatch.setenv("GRASPENVS_YCB_DIR", str(root))
+    env = gym.make("graspenvs/ClutterPick-v0", object_set="ycb", num_objects=3, camera_width=32, camera_height=32)
+    try:
+        obs, info = env.reset(seed=0)
+        assert sorted(info["object_ids"]) == ["011_banana", "013_apple", "025_mug"]
+        assert info["objects_initial"] >= 2 and info["instruction"]
+        seg = obs["segmentation"][obs["valid"] > 0]
+        assert len(set(np.unique(seg)) - {-1}) >= 2  # the YCB objects are in the cloud
+        # The banana alone: a top-down grasp across its 4 cm width lifts it (its collision hull loaded).
+        spec = env.unwrapped.catalogue.get("011_banana")
+        scene = ClutterScene(object_ids=["011_banana"], poses=[[0.0, 0.0, spec.size[2] / 2 + 1e-3, 1, 0, 0, 0]],
+                             instruction="give me the banana", target_indices=[0], object_set="ycb")
+        env.reset(seed=0, options={"scene": scene})
+        _, reward, terminated, _, info = env.step(top_down_action(0.0, 0.0, spec.size[2] / 2))
+        assert info["lifted_object"] == 0 and info["success"] and reward == 1.0 and terminated
+    finally:
+        env.close()

@@ -74,8 +74,8 @@ def test_attempt_budget_truncates_after_eight(small_env):
 @pytest.mark.parametrize("action, message", [
     ([np.nan, 0, 0.02, 1, 0, 0, 0, 0.08], "NaN or inf"),
     ([0.0, np.inf, 0.02, 1, 0, 0, 0, 0.08], "NaN or inf"),
-    ([0.0, 0.0, 0.02, 0, 0, 0, 0, 0.08], "quaternion is zero"),
-    ([0.0, 0.0, 0.02, 0.5, 0.5, 0, 0, 0.08], "unit length"),
+    ([0.0, 0.0, 0.02, 0, 0, 0, 0, 0.08], "quaternion has norm"),
+    ([0.0, 0.0, 0.02, 1e-8, 0, 0, 0, 0.08], "quaternion has norm"),
     ([0.9, 0.0, 0.02, 1, 0, 0, 0, 0.08], "outside the workspace"),
     ([0.0, 0.0, -0.2, 1, 0, 0, 0, 0.08], "outside the workspace"),
     ([0.0, 0.0, 0.02, 1, 0, 0, 0, 0.2], "width"),
@@ -89,6 +89,19 @@ def test_bad_actions_raise_clear_errors_and_lose_nothing(small_env, action, mess
         small_env.step(np.asarray(action, dtype=np.float32))
     assert base.attempts == 0
     assert all(np.array_equal(p, o.pose.raw_pose) for p, o in zip(poses, base.objects))
+
+
+def test_any_quaternion_norm_is_normalised():
+    from graspenvs.grasp_primitive import parse_grasp_action
+
+    unit = parse_grasp_action(top_down_action(0.0, 0.0, 0.02))
+    a = top_down_action(0.0, 0.0, 0.02)
+    for scale in (0.01, 0.5, 3.0):
+        b = a.astype(np.float64).copy()
+        b[3:7] *= scale
+        scaled = parse_grasp_action(b)
+        np.testing.assert_allclose(scaled.rotation, unit.rotation, atol=1e-6)
+        assert scaled.width == unit.width
 
 
 def test_observation_matches_space_and_segmentation_is_object_indices(small_env):

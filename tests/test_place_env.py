@@ -85,14 +85,27 @@ def test_same_seed_same_scene_and_same_outcome(place_env):
 
 @pytest.mark.parametrize("bad, match", [
     (place_action(np.nan, 0.0, 0.0), "NaN"),
-    (np.array([0, 0, 0, 0.7071, 0.7071, 0, 0, 0]), "not a rotation about world z"),
     (place_action(0.0, 0.9, 0.0), "outside the workspace"),
-    (place_action(0.0, 0.0, 0.5), "PLACE_Z_MAX"),
+    (place_action(0.0, 0.0, 0.6), "outside the workspace"),
+    (np.array([0, 0, 0, 0, 0, 0, 0, 0]), "quaternion has norm"),
     (np.zeros(5), "7 or 8 numbers"),
 ])
 def test_bad_place_actions_are_clear_errors(bad, match):
     with pytest.raises(ValueError, match=match):
         parse_place_action(bad)
+
+
+def test_place_yaw_is_the_twist_about_world_z():
+    from scipy.spatial.transform import Rotation
+
+    for yaw in (-2.5, -0.3, 0.0, 0.7, 3.0):
+        for tilt in ((0.0, 0.0), (0.4, 0.0), (0.0, -0.6), (0.3, 0.5)):
+            # a tilt S about a horizontal axis, then the yaw about world z
+            R = Rotation.from_euler("z", yaw) * Rotation.from_rotvec([tilt[0], tilt[1], 0.0])
+            x, y, z, w = R.as_quat()
+            got = parse_place_action(np.array([0.0, 0.0, 0.05, w, x, y, z]) * [1, 1, 1, 2, 2, 2, 2]).yaw
+            err = (got - yaw + np.pi) % (2 * np.pi) - np.pi
+            assert abs(err) < 1e-9  # Rz(yaw)·S: twist yaw, swing S (unnormalised input)
 
 
 def test_bad_place_scenes_are_clear_errors():

@@ -206,6 +206,7 @@ class ClutterTableEnv(BaseEnv):
             self._set_kinematic(i, True)
         self.removed: set[int] = set()
         self.held: int | None = None  # scene object index held in the hand (place tasks)
+        self.executed_action: list[float] | None = None  # the last step's action as executed
         scene = self._scene_options
         self._prepare_episode(scene)
         if scene is not None:

@@ -91,6 +91,7 @@ class ClutterPickEnv(ClutterTableEnv):
     def _grasp_step(self, action) -> None:
         """One grasp attempt; a lifted object leaves the scene (:meth:`_on_lifted`)."""
         grasp = parse_grasp_action(action)
+        self.executed_action = grasp.as_action()
         t0 = time.perf_counter()
         outcome = execute_grasp(self, grasp)
         self.attempts += 1
@@ -125,7 +126,10 @@ class ClutterPickEnv(ClutterTableEnv):
         ``attempt_time_s``, ``objects_initial``, ``objects_remaining`` (on the table),
         ``objects_removed`` (lifted out by grasps; objects knocked off the table do not count),
         ``target_indices`` (privileged), ``targets_remaining``, ``object_ids`` (catalogue ids),
-        ``instruction``, ``termination`` ("" while running, else success / targets_gone / max_attempts).
+        ``instruction``, ``termination`` ("" while running, else success / targets_gone / max_attempts),
+        ``executed_action`` (the last step's action as executed: quaternion normalised, width 0 → the
+        full opening; None before the first step). Wall-clock times (``attempt_time_s``) are removed by
+        the gymnasium wrapper (``GraspEnvWrapper.last_timing``).
         """
         o = self.last_outcome
         lifted = o.lifted if o is not None else -1
@@ -152,6 +156,7 @@ class ClutterPickEnv(ClutterTableEnv):
             "object_ids": [s.id for s in self.specs],
             "instruction": self.instruction_text,
             "termination": termination,
+            "executed_action": self.executed_action,
         }
 
     def evaluate(self) -> dict:

@@ -125,6 +125,7 @@ class PlacingMixin:
         if isinstance(action, torch.Tensor):
             action = action.detach().cpu().numpy()
         place = parse_place_action(action)
+        self.executed_action = place.as_action()
         held = self.held
         t0 = time.perf_counter()
         outcome = execute_place(self, held, place)
@@ -160,4 +161,5 @@ class PlacingMixin:
             "released_in_contact": bool(o is not None and o.released_in_contact),
             "verdict": None if self.verdict is None else self.verdict.to_info(),
             "place_instruction": self.place_instruction_text,
+            "executed_action": self.executed_action,
         }
