@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from gymnasium import spaces
 
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from graspenvs.motion import gripper_action, straight_line
@@ -43,6 +44,14 @@ WORKSPACE_HIGH = np.array([0.40, 0.50, 0.50])
 MIN_QUAT_NORM = 1e-6
 
 FAILURE_REASONS = ("unreachable", "collision", "empty", "slipped")
+
+
+def pose_action_space() -> spaces.Box:
+    """``Box(8)`` of the pose actions ``[x, y, z, qw, qx, qy, qz, width]`` (workspace box, m; quaternion
+    components in [-1, 1]; width in [0, PANDA_MAX_WIDTH] m). Every element is a valid action."""
+    low = np.concatenate([WORKSPACE_LOW, -np.ones(4), [0.0]]).astype(np.float32)
+    high = np.concatenate([WORKSPACE_HIGH, np.ones(4), [PANDA_MAX_WIDTH]]).astype(np.float32)
+    return spaces.Box(low, high, (8,), np.float32)
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
-from graspenvs.grasp_set import ACTION_DIM, PANDA_MAX_WIDTH
+from graspenvs.grasp_primitive import pose_action_space
 
 INSTRUCTION_MAX_LENGTH = 200
 INSTRUCTION_CHARSET = frozenset(string.ascii_letters + string.digits + " ,.'-/&")
@@ -131,9 +130,7 @@ class GraspEnvWrapper(gym.Wrapper):
         if privileged:
             obs_spaces["segmentation"] = spaces.Box(-1, MAX_SCENE_OBJECTS - 1, (n,), np.int64)
         self.observation_space = spaces.Dict(obs_spaces)
-        low = np.concatenate([WORKSPACE_LOW, -np.ones(4), [0.0]]).astype(np.float32)
-        high = np.concatenate([WORKSPACE_HIGH, np.ones(4), [PANDA_MAX_WIDTH]]).astype(np.float32)
-        self.action_space = spaces.Box(low, high, (ACTION_DIM,), np.float32)
+        self.action_space = pose_action_space()
 
     def _convert(self, obs: dict) -> dict[str, Any]:
         base = self.env.unwrapped

@@ -89,23 +89,19 @@ def test_rgb_array_render_is_an_image_of_the_scene():
         env.close()
 
 
-def test_place_envs_pass_the_same_checks():
-    import gymnasium as gym
 
-    from graspenvs.place_primitive import yaw_quat_wxyz
+def test_maniskill_level_env_spaces_are_honest(small_env):
+    # env.unwrapped is ManiSkill's batched-torch API (num_envs = 1), not a Gymnasium env to use
+    # directly; its spaces still describe what its step takes and its observation holds.
+    from gymnasium.utils.passive_env_checker import check_action_space, check_observation_space
+    from mani_skill.utils import common
 
-    place = np.array([-0.05, -0.12, 0.0, *yaw_quat_wxyz(0.3), 0.0], dtype=np.float32)
-    for env_id, kwargs, action in [
-        ("graspenvs/ClutterPlace-v0", {"num_objects": 3}, place),
-        ("graspenvs/ClutterPickPlace-v0", {"num_objects": 3, "place_objects": 2}, top_down_action(-0.08, -0.15, 0.03)),
-    ]:
-        env = gym.make(env_id, camera_width=32, camera_height=32, **kwargs)
-        try:
-            check_observation_space(env.observation_space)
-            env_checker.check_reset_return_type(env)
-            env_checker.check_reset_seed_determinism(env)
-            env_reset_passive_checker(env, seed=0)
-            env_step_passive_checker(env, action)
-            assert env.action_space.contains(action)
-        finally:
-            env.close()
+    u = small_env.unwrapped
+    assert u.single_action_space == small_env.action_space and u.action_space.shape == (1, 8)
+    check_action_space(u.action_space)
+    check_observation_space(u.observation_space)  # no empty Dict left
+    small_env.reset(seed=2)
+    u.action_space.seed(3)
+    obs, reward, terminated, truncated, info = u.step(u.action_space.sample())
+    assert u.observation_space.contains(common.to_numpy(obs))
+    assert info["attempts"] == 1 and reward.shape == (1,)

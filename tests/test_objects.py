@@ -292,7 +292,8 @@ def _mini_ycb(root: Path) -> None:
         d = root / "models" / mid
         d.mkdir(parents=True)
         mesh.export(d / "textured.obj")
-        mesh.convex_hull.export(d / "collision.ply")
+        # ASCII: SAPIEN's mesh loader segfaults on the binary PLY that trimesh writes
+        mesh.convex_hull.export(d / "collision.ply", encoding="ascii")
         lo, hi = mesh.bounds
         info[mid] = {"bbox": {"min": lo.tolist(), "max": hi.tolist()}, "scales": [1.0], "density": 600}
     (root / "info_pick_v0.json").write_text(json.dumps(info))

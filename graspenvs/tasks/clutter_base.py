@@ -13,7 +13,9 @@ import gc
 import numpy as np
 import sapien
 import torch
+from gymnasium import spaces
 from gymnasium.utils import seeding as gym_seeding
+from gymnasium.vector.utils import batch_space
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
@@ -21,6 +23,7 @@ from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs import Actor
 
 from graspenvs.actors import build_object
+from graspenvs.grasp_primitive import pose_action_space
 from graspenvs.motion import ArmPlanner, JointDrives
 from graspenvs.objects import load_catalogue
 from graspenvs.scene import ClutterScene
@@ -36,6 +39,14 @@ PARKING_ORIGIN = np.array([0.0, 3.0, 0.5])
 
 
 _HEAP_FROZEN = False
+
+
+def without_empty_dicts(space: spaces.Space) -> spaces.Space:
+    """``space`` with every empty ``Dict`` sub-space removed (Gymnasium refuses empty Dict spaces)."""
+    if not isinstance(space, spaces.Dict):
+        return space
+    kept = {k: without_empty_dicts(v) for k, v in space.spaces.items()}
+    return spaces.Dict({k: v for k, v in kept.items() if not (isinstance(v, spaces.Dict) and not v.spaces)})
 
 
 def freeze_long_lived_heap() -> None:
@@ -128,6 +139,12 @@ class ClutterTableEnv(BaseEnv):
         self._scene_options: ClutterScene | None = None
         super().__init__(*args, robot_uids=robot_uids, reconfiguration_freq=1, **kwargs)
         freeze_long_lived_heap()
+        # Honest spaces for this batched (num_envs = 1) ManiSkill-level env: its step takes a pose
+        # action (not the joint targets of the controller the primitives drive), and its observation
+        # has no sensor images (the point cloud replaces them).
+        self.single_action_space = pose_action_space()
+        self.action_space = batch_space(self.single_action_space, n=1)
+        self.observation_space = without_empty_dicts(self.observation_space)
 
     # ------------------------------------------------------------------ ManiSkill configuration
     @property
@@ -355,6 +372,13 @@ class ClutterTableEnv(BaseEnv):
                 and float(torch.linalg.norm(o.angular_velocity[0])) < self.settle_ang_vel for o in live):
                 return step
         return max_steps
+
+    def get_obs(self, info: dict | None = None, **kwargs):
+        """ManiSkill's observation less its empty ``sensor_data`` dict (the point cloud replaces it)."""
+        obs = super().get_obs(info, **kwargs)
+        if isinstance(obs, dict) and obs.get("sensor_data") == {}:
+            del obs["sensor_data"]
+        return obs
 
     def control_step(self, arm_qpos, gripper: float) -> None:
         """One 20 Hz control step: joint targets for the 7 arm joints (rad) + a normalised gripper action.
