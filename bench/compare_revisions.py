@@ -31,7 +31,7 @@ def run(script: str, args: list[str], package_root: Path | None) -> int:
     env = dict(os.environ, GRASPENVS_BENCH_LABEL="base" if package_root is not None else "working-tree")
     if package_root is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(package_root), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    return subprocess.run([sys.executable, script, *args], env=env, cwd=ROOT).returncode
+    return subprocess.run([sys.executable, script, *args], env=env, cwd=ROOT, check=False).returncode
 
 
 def main() -> None:

@@ -209,12 +209,21 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1")
     if args.video_size < 64 or args.video_size % 16:
         raise SystemExit(f"--video-size must be a multiple of 16 and >= 64 (H.264 blocks), got {args.video_size}")
+    from eval.executor import JobError
+
     try:
         run_eval(args)
     except KeyboardInterrupt:
         print(f"\ninterrupted: finished episodes are in {args.out}/episodes.jsonl; "
               "re-run the same command to resume", file=sys.stderr)
         return 130
+    except JobError as e:
+        print(f"\ngraspenvs-eval: {e}\nfinished episodes are in {args.out}/episodes.jsonl; "
+              "re-run the same command to resume (only the missing episodes run)", file=sys.stderr)
+        return 1
+    except (FileNotFoundError, ValueError) as e:  # bad input: results dir, case file, checkpoint
+        print(f"graspenvs-eval: {e}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -257,10 +257,18 @@ class EpisodeLog:
 
     # ----------------------------------------------------------------------------- meta
     def read_meta(self) -> dict[str, Any] | None:
+        """The stored ``meta.json`` (None when absent). ValueError naming the file when it is corrupt."""
         if not self.meta_path.exists():
             return None
-        with open(self.meta_path, encoding="utf-8") as f:
-            return json.load(f)
+        try:
+            with open(self.meta_path, encoding="utf-8") as f:
+                meta = json.load(f)
+        except (UnicodeDecodeError, ValueError) as exc:
+            raise ValueError(f"{self.meta_path} is corrupt ({exc}); it records the settings of the run in "
+                             f"{self.dir}: delete the folder to start over, or restore the file") from exc
+        if not isinstance(meta, dict):
+            raise ValueError(f"{self.meta_path} is not a JSON object; delete {self.dir} to start over")
+        return meta
 
     def check_or_write_meta(self, meta: Mapping[str, Any], ignore: Iterable[str] = ()) -> dict[str, Any]:
         """Write ``meta.json`` if absent; otherwise require it to equal ``meta``.

@@ -84,7 +84,12 @@ def split_pose_action(action, kind: str, last: str) -> tuple[np.ndarray, np.ndar
     Raises:
         ValueError: not 7 or 8 numbers, NaN/inf, or a quaternion of norm below ``MIN_QUAT_NORM``.
     """
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    if action is None or isinstance(action, (str, bytes)):
+        raise ValueError(f"{kind} action must be 7 or 8 numbers [x,y,z,qw,qx,qy,qz(,{last})], got {action!r}")
+    try:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{kind} action must be 7 or 8 numbers [x,y,z,qw,qx,qy,qz(,{last})] ({exc})") from exc
     if a.shape[0] not in (7, 8):
         raise ValueError(f"{kind} action must have 7 or 8 numbers [x,y,z,qw,qx,qy,qz(,{last})], got {a.shape[0]}")
     if not np.all(np.isfinite(a)):

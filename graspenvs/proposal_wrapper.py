@@ -8,7 +8,7 @@ keeps the K best-scored, and executes the chosen one through the underlying env.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -75,7 +75,7 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         max_invalid: failed decisions per episode before truncation (``on_masked="fail"``).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 1}
+    # metadata (render modes, fps): the wrapped env's, so "human" is offered only where a display is.
 
     def __init__(self, env: gym.Env, proposer, place_proposer=None, num_proposals: int = 64,
                  num_points: int = 512, on_masked: str = "fail", max_invalid: int = 8):

@@ -7,10 +7,12 @@ one reproduces the scene without re-dropping, so cases are independent of physic
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
+
+QUAT_TOLERANCE = 1e-3  # stored settled poses are unit quaternions to float32 precision
 
 
 @dataclass
@@ -47,11 +49,25 @@ class ClutterScene:
     reference_indices: list[int] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        poses = np.asarray(self.poses, dtype=np.float64)
+        if isinstance(self.object_ids, str) or not all(isinstance(i, str) for i in self.object_ids):
+            raise ValueError(f"object_ids must be a list of catalogue id strings, got {self.object_ids!r:.80}")
+        if not isinstance(self.instruction, str):
+            raise ValueError(f"instruction must be a string, got {type(self.instruction).__name__}")
+        try:
+            poses = np.asarray(self.poses, dtype=np.float64)
+            targets = [int(i) for i in self.target_indices]
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"poses must be numbers [x, y, z, qw, qx, qy, qz] and target_indices integers ({exc})") from exc
         if poses.shape != (len(self.object_ids), 7):
             raise ValueError(f"poses must have shape ({len(self.object_ids)}, 7), got {poses.shape}")
         if not np.all(np.isfinite(poses)):
             raise ValueError("scene poses contain NaN or inf")
+        norms = np.linalg.norm(poses[:, 3:], axis=1)
+        if np.any(np.abs(norms - 1.0) > QUAT_TOLERANCE):
+            raise ValueError(f"scene pose quaternions (wxyz) must be unit length (±{QUAT_TOLERANCE}); norms "
+                             f"{np.round(norms, 4).tolist()}")
+        if targets != list(self.target_indices):
+            raise ValueError(f"target indices must be integers, got {self.target_indices!r}")
         bad = [i for i in self.target_indices if not 0 <= i < len(self.object_ids)]
         if bad:
             raise ValueError(f"target indices {bad} out of range for {len(self.object_ids)} objects")
@@ -74,4 +90,14 @@ class ClutterScene:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ClutterScene:
+        """The scene of a dict written by :meth:`to_dict`. ValueError for missing or unknown keys and
+        for invalid contents (see the checks of the constructor)."""
+        if not isinstance(d, dict):
+            raise ValueError(f"a scene dict is expected, got {type(d).__name__}")
+        names = {f.name for f in fields(cls)}
+        required = {"object_ids", "poses", "instruction", "target_indices"}
+        missing, unknown = sorted(required - set(d)), sorted(set(d) - names)
+        if missing or unknown:
+            raise ValueError(f"scene dict: missing keys {missing}, unknown keys {unknown} "
+                             f"(known: {sorted(names)})")
         return cls(**d)

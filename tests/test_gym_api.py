@@ -102,6 +102,6 @@ def test_maniskill_level_env_spaces_are_honest(small_env):
     check_observation_space(u.observation_space)  # no empty Dict left
     small_env.reset(seed=2)
     u.action_space.seed(3)
-    obs, reward, terminated, truncated, info = u.step(u.action_space.sample())
+    obs, reward, _terminated, _truncated, info = u.step(u.action_space.sample())
     assert u.observation_space.contains(common.to_numpy(obs))
     assert info["attempts"] == 1 and reward.shape == (1,)

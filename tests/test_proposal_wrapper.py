@@ -32,9 +32,10 @@ def test_gymnasium_and_sb3_env_checkers_pass(wenv):
     from gymnasium.utils.env_checker import check_env as gym_check
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
-    with pytest.warns(UserWarning):  # both warn about the wrapper / 2-D Box shapes, neither fails
-        gym_check(wenv, skip_render_check=True)
-    sb3_check(wenv, warn=False)
+    with pytest.warns(UserWarning):  # it warns (a wrapper; 2-D Box shapes), it does not fail
+        gym_check(wenv)  # in full: no check skipped
+    with pytest.warns(UserWarning):
+        sb3_check(wenv, warn=True)
 
 
 def test_observation_rows_are_the_proposals_executed(wenv):

@@ -38,8 +38,13 @@ def load_cases(task: str, split: str) -> list[ClutterScene]:
     path = case_file(task, split)
     if not path.exists():
         raise FileNotFoundError(f"{path} is missing; regenerate it with `graspenvs-eval make-cases --task {task}`")
-    data = json.loads(path.read_text())
-    return [ClutterScene.from_dict(c) for c in data["cases"]]
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        return [ClutterScene.from_dict(c) for c in data["cases"]]
+    except (UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"case file {path} is corrupt ({type(exc).__name__}: {exc}); restore it with "
+                         f"`git checkout -- {path.name}` in its folder or regenerate it with "
+                         f"`graspenvs-eval make-cases --task {task}`") from exc
 
 
 def make_cases(task: str, split: str) -> list[ClutterScene]:
