@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from graspenvs.gym_env import RENDER_MODES, check_render_mode
+from graspenvs.gym_env import RENDER_MODES, check_render_mode, display_available
 
 
 def test_human_mode_without_a_display_says_what_to_do(monkeypatch):
@@ -26,9 +26,21 @@ def test_unknown_render_mode_is_refused():
         gym.make("graspenvs/ClutterPick-v0", render_mode="sensors")
 
 
+def test_available_render_modes_follow_the_display(monkeypatch):
+    from graspenvs.gym_env import available_render_modes
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert available_render_modes() == ["rgb_array"]
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert available_render_modes() == ["rgb_array", "human"]
+
+
 def test_render_metadata_and_modes(small_env):
     env = small_env  # made without render_mode
-    assert env.metadata["render_modes"] == list(RENDER_MODES) and env.metadata["render_fps"] == 1
+    # the modes this machine can serve: "human" only with a display (check_env re-makes each mode)
+    expected = list(RENDER_MODES) if display_available() else ["rgb_array"]
+    assert env.metadata["render_modes"] == expected and env.metadata["render_fps"] == 1
     assert env.render_mode is None
     env.reset(seed=0)
     with pytest.warns(UserWarning, match="without a render_mode"):
