@@ -26,6 +26,7 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="folder for the six result folders (default: a temporary one)")
     ap.add_argument("--runs", type=int, default=15)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--verbose", action="store_true", help="show the evaluation's progress bars")
     args = ap.parse_args()
     root = Path(args.out or tempfile.mkdtemp(prefix="graspenvs-protocol-"))
     root = root / os.environ.get("GRASPENVS_BENCH_LABEL", "")  # "base" / "working-tree" from compare_revisions
@@ -35,7 +36,7 @@ def main() -> None:
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "eval.cli", "--task", task, "--split", split, "--policy", "oracle",
                         "--runs", str(args.runs), "--workers", str(args.workers), "--out", str(out)],
-                       check=True, stdout=subprocess.DEVNULL)
+                       check=True, stdout=subprocess.DEVNULL, stderr=None if args.verbose else subprocess.DEVNULL)
         times[task, split] = time.perf_counter() - t0
         print(f"{task:9s} {split:6s}: {times[task, split]:6.1f} s", flush=True)
     print(f"whole protocol: {sum(times.values()):.0f} s = {sum(times.values()) / 60:.1f} min "
