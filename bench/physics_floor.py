@@ -31,7 +31,7 @@ class ControlRecorder:
         self.base = base
         self.targets: list[tuple[list[float], float]] = []
 
-    def __enter__(self) -> ControlRecorder:
+    def __enter__(self):
         inner = self.base.control_step
 
         def recording(arm_qpos, gripper):

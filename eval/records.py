@@ -266,8 +266,8 @@ class EpisodeLog:
         except (UnicodeDecodeError, ValueError) as exc:
             raise ValueError(f"{self.meta_path} is corrupt ({exc}); it records the settings of the run in "
                              f"{self.dir}: delete the folder to start over, or restore the file") from exc
-        if not isinstance(meta, dict):
-            raise ValueError(f"{self.meta_path} is not a JSON object; delete {self.dir} to start over")
+        if not isinstance(meta, dict):  # a corrupt file, not a caller's type error
+            raise ValueError(f"{self.meta_path} is not a JSON object; delete {self.dir} to start over")  # noqa: TRY004
         return meta
 
     def check_or_write_meta(self, meta: Mapping[str, Any], ignore: Iterable[str] = ()) -> dict[str, Any]:

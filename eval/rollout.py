@@ -71,7 +71,7 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
             "lifted_is_target": info["lifted_is_target"],
             "failure_reason": info["failure_reason"] if phase == "grasp" else info["place_failure_reason"],
             "propose_s": round(propose_s, 4),
-            "primitive_s": round(env.get_wrapper_attr("last_timing").get("attempt_time_s", 0.0), 4),
+            "primitive_s": round(env.get_wrapper_attr("last_timing")["attempt_time_s"], 4),
         })
         if observer is not None:
             observer.on_step(obs_before, proposals, int(choice), obs, info, attempt_log[-1])

@@ -10,7 +10,7 @@ set of targets per 20 Hz control step. Nothing is rendered while moving.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -92,16 +92,16 @@ class JointDrives:
 
     ManiSkill's ``pd_joint_pos`` controller (arm: absolute targets, no interpolation; gripper: one
     normalised action mapped to [FINGER_LOWER, FINGER_UPPER] m and mirrored on both fingers) ends in
-    exactly these ``set_drive_target`` calls; going through it costs ~0.5 ms of batched-torch
-    bookkeeping per control step, several times the physics of the step on this scene
-    (``bench/bench_grasp_primitive.py``). Targets are rounded to float32 as the controller does, so
-    the simulated motion is the same bit for bit.
+    exactly these ``set_drive_target`` calls; going through it costs ~0.3 ms of batched-torch
+    bookkeeping per control step (~20 % of a grasp primitive, ``bench/bench_grasp_primitive.py``).
+    Targets are rounded to float32 as the controller does, so the simulated motion is the same bit
+    for bit.
     """
 
     arm: list            # sapien.physx.PhysxArticulationJoint, the 7 arm joints
     fingers: list        # the 2 finger joints
-    gripper_low: torch.Tensor = field(repr=False)
-    gripper_high: torch.Tensor = field(repr=False)
+    finger_low: float    # m per finger at gripper action -1 (the controller's action-space bounds)
+    finger_high: float   # m per finger at gripper action +1
 
     @classmethod
     def for_agent(cls, agent) -> JointDrives:
@@ -110,11 +110,11 @@ class JointDrives:
         if arm.config.interpolate or arm.config.use_delta or arm.config.normalize_action:
             raise ValueError("JointDrives replays absolute, non-interpolated arm joint targets only")
         return cls([j._objs[0] for j in arm.joints], [j._objs[0] for j in grip.joints],
-                   grip.action_space_low, grip.action_space_high)
+                   float(grip.action_space_low[0]), float(grip.action_space_high[0]))
 
     def finger_target(self, gripper: float) -> float:
         """Finger joint target (m per finger) for a normalised gripper action in [-1, 1] (clipped)."""
-        return _finger_target(float(gripper), float(self.gripper_low[0]), float(self.gripper_high[0]))
+        return _finger_target(float(gripper), self.finger_low, self.finger_high)
 
     def set_targets(self, arm_qpos, gripper: float) -> None:
         """Drive targets for the 7 arm joints (rad; torch or numpy) and the gripper (normalised)."""

@@ -50,9 +50,9 @@ class ClutterScene:
 
     def __post_init__(self) -> None:
         if isinstance(self.object_ids, str) or not all(isinstance(i, str) for i in self.object_ids):
-            raise ValueError(f"object_ids must be a list of catalogue id strings, got {self.object_ids!r:.80}")
+            raise TypeError(f"object_ids must be a list of catalogue id strings, got {self.object_ids!r:.80}")
         if not isinstance(self.instruction, str):
-            raise ValueError(f"instruction must be a string, got {type(self.instruction).__name__}")
+            raise TypeError(f"instruction must be a string, got {type(self.instruction).__name__}")
         try:
             poses = np.asarray(self.poses, dtype=np.float64)
             targets = [int(i) for i in self.target_indices]
@@ -91,9 +91,9 @@ class ClutterScene:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ClutterScene:
         """The scene of a dict written by :meth:`to_dict`. ValueError for missing or unknown keys and
-        for invalid contents (see the checks of the constructor)."""
+        invalid contents, TypeError for values of the wrong type (see the constructor's checks)."""
         if not isinstance(d, dict):
-            raise ValueError(f"a scene dict is expected, got {type(d).__name__}")
+            raise TypeError(f"a scene dict is expected, got {type(d).__name__}")
         names = {f.name for f in fields(cls)}
         required = {"object_ids", "poses", "instruction", "target_indices"}
         missing, unknown = sorted(required - set(d)), sorted(set(d) - names)

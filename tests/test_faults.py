@@ -34,15 +34,16 @@ def _children(pid: int) -> list[int]:
     return kids
 
 
-def _default_sigint() -> None:
-    # A shell starts background jobs with SIGINT ignored, and children inherit that; Python then
-    # installs no KeyboardInterrupt handler. Give the evaluation the SIGINT a terminal would.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def _start_and_wait_for_first_episode(cmd: list[str], out: Path) -> subprocess.Popen:
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, preexec_fn=_default_sigint)
+    # A shell starts background jobs with SIGINT ignored, an ignored signal stays ignored across exec,
+    # and Python then installs no KeyboardInterrupt handler. Give the evaluation the SIGINT a terminal
+    # would: while a handler is installed here, the child starts with the default disposition.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     deadline = time.time() + 240
     while time.time() < deadline:
         f = out / "episodes.jsonl"

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from conftest import TOP_DOWN, single_object_scene, top_down_action
+from conftest import single_object_scene, top_down_action
 
 from graspenvs.grasp_primitive import PREGRASP_OFFSET, execute_grasp, parse_grasp_action, plan_grasp
 from graspenvs.motion import gripper_action
@@ -92,4 +92,3 @@ def test_lifted_object_is_detected_between_the_fingers(small_env):
     assert out.lifted == 0 and out.failure_reason == ""
     assert base.objects_between_fingers() == [0]
     assert base.objects[0].pose.p[0, 2].item() > z0 + 0.06
-    assert np.allclose(TOP_DOWN @ TOP_DOWN.T, np.eye(3))

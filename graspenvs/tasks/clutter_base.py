@@ -13,7 +13,6 @@ import gc
 import numpy as np
 import sapien
 import torch
-from gymnasium import spaces
 from gymnasium.utils import seeding as gym_seeding
 from gymnasium.vector.utils import batch_space
 from mani_skill.envs.sapien_env import BaseEnv
@@ -39,14 +38,6 @@ PARKING_ORIGIN = np.array([0.0, 3.0, 0.5])
 
 
 _HEAP_FROZEN = False
-
-
-def without_empty_dicts(space: spaces.Space) -> spaces.Space:
-    """``space`` with every empty ``Dict`` sub-space removed (Gymnasium refuses empty Dict spaces)."""
-    if not isinstance(space, spaces.Dict):
-        return space
-    kept = {k: without_empty_dicts(v) for k, v in space.spaces.items()}
-    return spaces.Dict({k: v for k, v in kept.items() if not (isinstance(v, spaces.Dict) and not v.spaces)})
 
 
 def freeze_long_lived_heap() -> None:
@@ -140,11 +131,10 @@ class ClutterTableEnv(BaseEnv):
         super().__init__(*args, robot_uids=robot_uids, reconfiguration_freq=1, **kwargs)
         freeze_long_lived_heap()
         # Honest spaces for this batched (num_envs = 1) ManiSkill-level env: its step takes a pose
-        # action (not the joint targets of the controller the primitives drive), and its observation
-        # has no sensor images (the point cloud replaces them).
+        # action, not the joint targets of the controller the primitives drive. (Its observation space
+        # is ManiSkill's, built from get_obs, which leaves out the empty sensor_data dict.)
         self.single_action_space = pose_action_space()
         self.action_space = batch_space(self.single_action_space, n=1)
-        self.observation_space = without_empty_dicts(self.observation_space)
 
     # ------------------------------------------------------------------ ManiSkill configuration
     @property
