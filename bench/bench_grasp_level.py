@@ -14,7 +14,7 @@ observation and rng seed; its top-``--top`` proposals are each executed from the
   top-10, mean pairwise TCP distance (cm) and approach-axis angle (deg) within the top-10;
 * proposals returned, and propose wall time.
 
-Run: ``.venv/bin/python bench/bench_grasp_level.py --scenes 20 --workers 2 [--variant NAME=JSON ...]``
+Run: ``.venv/bin/python bench/bench_grasp_level.py --scenes 30 --workers 2 [--proposers NAME ...] [--variant NAME=KIND:JSON ...]``
 """
 
 from __future__ import annotations
@@ -99,18 +99,19 @@ def main() -> None:
     ap.add_argument("--splits", nargs="+", default=["seen", "unseen"], choices=sorted(SPLITS))
     ap.add_argument("--top", type=int, default=10)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--no-antipodal", action="store_true")
-    ap.add_argument("--variant", nargs="*", default=[], metavar="NAME=JSON",
-                    help='extra diffusion proposers shown as diffusion[NAME], JSON = DiffusionProposer kwargs, '
-                         'e.g. fixed_only=\'{"checkpoint": "data/ablations/fixed_only.pt"}\' '
-                         'no_refine=\'{"refine_width": false, "retreats": [0.0]}\'')
+    ap.add_argument("--proposers", nargs="+", default=["antipodal", "antipodal+eval", "diffusion-raw", "diffusion"],
+                    help="registry names (grasp_models/registry.py)")
+    ap.add_argument("--variant", nargs="*", default=[], metavar="NAME=KIND:JSON",
+                    help='extra proposers shown as NAME: registry name KIND with JSON keyword arguments, e.g. '
+                         'filter=\'diffusion:{"evaluator": null, "refine": false}\' '
+                         'eval=\'diffusion:{"refine": false}\' ga5=\'diffusion:{"refiner": {"generations": 5}}\'')
     ap.add_argument("--out", default=None, help="write the per-scene rows as JSON here")
     args = ap.parse_args()
-    proposers: dict[str, tuple[str, dict]] = {} if args.no_antipodal else {"antipodal": ("antipodal", {})}
-    proposers["diffusion"] = ("diffusion", {})
+    proposers: dict[str, tuple[str, dict]] = {name: (name, {}) for name in args.proposers}
     for spec in args.variant:
-        name, kw = spec.split("=", 1)
-        proposers[f"diffusion[{name}]"] = ("diffusion", json.loads(kw))
+        name, rest = spec.split("=", 1)
+        kind, kw = rest.split(":", 1)
+        proposers[name] = (kind, json.loads(kw))
     seeds = [args.seed + i for i in range(args.scenes)]
     jobs = [(w, split, seeds[w:: args.workers], proposers, args.top) for split in args.splits
             for w in range(args.workers)]

@@ -34,6 +34,7 @@ from eval.metrics import summarise
 from eval.records import EpisodeLog, write_summary
 from eval.rollout import EpisodeSpec, run_job
 from eval.table import print_results
+from grasp_models.registry import PROPOSER_NAMES
 from graspenvs.cases import OBJECTS_PER_SCENE
 from graspenvs.objects import load_catalogue
 from policies.heuristic import POLICY_NAMES
@@ -156,7 +157,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--split", choices=["seen", "unseen"], default="seen")
     p.add_argument("--policy", choices=list(POLICY_NAMES), default="oracle",
                    help="a2 = the A²-style learned alignment policy (policies/checkpoints/alignment_v1.pt)")
-    p.add_argument("--proposer", choices=["antipodal", "diffusion"], default="antipodal", help="grasp proposer")
+    p.add_argument("--proposer", choices=list(PROPOSER_NAMES), default="antipodal",
+                   help="grasp proposer (grasp_models/registry.py): diffusion = diffusion samples → constraint filter → "
+                        "genetic refinement → learned evaluator; diffusion-raw = the diffusion model alone; "
+                        "antipodal+eval = antipodal samples through the same post-process")
     p.add_argument("--runs", type=int, default=15, help="runs per benchmark case (A²: 15)")
     p.add_argument("--max-cases", type=int, default=None, help="evaluate only the first N cases")
     p.add_argument("--episodes", type=int, default=None,

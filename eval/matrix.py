@@ -19,11 +19,12 @@ import time
 from pathlib import Path
 
 from eval.table import print_table4, table4_markdown
+from grasp_models.registry import PROPOSER_NAMES
 
 TASKS = ("pick", "place", "pickplace")
 SPLITS = ("seen", "unseen")
 MATRIX_POLICIES = ("a2", "oracle", "top_score", "random")
-PROPOSERS = ("antipodal", "diffusion")
+PROPOSERS = ("antipodal", "diffusion")  # default columns; any registry name may be asked for
 PLACE_CELL_PROPOSER = "antipodal"
 
 
@@ -51,7 +52,7 @@ def matrix_cli(argv: list[str]) -> int:
     ap.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     ap.add_argument("--splits", nargs="+", choices=SPLITS, default=list(SPLITS))
     ap.add_argument("--policies", nargs="+", choices=MATRIX_POLICIES, default=list(MATRIX_POLICIES))
-    ap.add_argument("--proposers", nargs="+", choices=PROPOSERS, default=list(PROPOSERS))
+    ap.add_argument("--proposers", nargs="+", choices=list(PROPOSER_NAMES), default=list(PROPOSERS))
     a = ap.parse_args(argv)
     if a.runs < 1 or a.workers < 1:
         raise SystemExit("--runs and --workers must be >= 1")

@@ -169,3 +169,16 @@ class PandaHandModel:
             local = (points - positions[k]) @ rotations[k]
             out[k] = int(self.collision_mask(local, widths[k]).sum())
         return out
+
+
+def local_planes(points_t: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """TCP-frame coordinates of N points under c grasps as (3, c, N) float32 planes (x, y, z), candidate-major.
+
+    ``points_t``: (3, N) float32 world points (transposed, contiguous); ``pos`` (c, 3), ``rot`` (c, 3, 3) with
+    local = (p − pos) R. One GEMM; contiguous planes keep the element-wise tests fast.
+    """
+    R = rot.astype(np.float32)
+    c = len(R)
+    planes = (R.transpose(2, 0, 1).reshape(3 * c, 3) @ points_t).reshape(3, c, points_t.shape[1])
+    planes -= np.einsum("cj,cjk->kc", pos.astype(np.float32), R)[:, :, None]
+    return planes

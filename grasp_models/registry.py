@@ -1,8 +1,18 @@
-"""Proposers by name, for the CLI and the rollout workers."""
+"""Proposers by name, for the CLI, the rollout workers and the benches.
+
+| name | what it proposes |
+|---|---|
+| ``diffusion`` | the diffusion model's samples (its K = ``candidates`` raw proposals) → constraint filter → genetic refinement → ranked by the grasp evaluator (:class:`~grasp_models.refined.EvaluatedProposer`) |
+| ``diffusion-raw`` | the diffusion model alone, ranked by its own quality head (:class:`~grasp_models.diffusion.proposer.DiffusionProposer`) |
+| ``antipodal`` | the analytic antipodal sampler (:class:`~grasp_models.antipodal.AntipodalProposer`) |
+| ``antipodal+eval`` | the antipodal sampler's grasps through the same filter → refinement → evaluator |
+"""
 
 from __future__ import annotations
 
 from typing import Any
+
+DEFAULT_CANDIDATES = 128  # raw samples the composed proposers ask their base for
 
 
 def _antipodal(**kwargs: Any):
@@ -11,13 +21,30 @@ def _antipodal(**kwargs: Any):
     return AntipodalProposer(**kwargs)
 
 
-def _diffusion(**kwargs: Any):
+def _diffusion_raw(**kwargs: Any):
     from grasp_models.diffusion.proposer import DiffusionProposer
 
     return DiffusionProposer(**kwargs)
 
 
-PROPOSERS = {"antipodal": _antipodal, "diffusion": _diffusion}
+def _evaluated(base_name: str):
+    def make(num_grasps: int = 64, *, candidates: int = DEFAULT_CANDIDATES, evaluator: Any = "default",
+             refine: bool = True, refiner: dict | None = None, constraints: dict | None = None,
+             base: dict | None = None, seed: int = 0, threads: int | None = 1, **nms: Any):
+        from grasp_models.constraints import GraspConstraints
+        from grasp_models.refined import EvaluatedProposer, GeneticRefiner
+
+        b = PROPOSERS[base_name](num_grasps=max(int(candidates), int(num_grasps)), seed=seed, **(base or {}))
+        return EvaluatedProposer(b, evaluator, GraspConstraints(**(constraints or {})),
+                                 GeneticRefiner(**(refiner or {})) if refine else None, num_grasps=num_grasps,
+                                 seed=seed, threads=threads, **nms)
+
+    return make
+
+
+PROPOSERS = {"antipodal": _antipodal, "diffusion-raw": _diffusion_raw, "diffusion": _evaluated("diffusion-raw"),
+             "antipodal+eval": _evaluated("antipodal")}
+PROPOSER_NAMES = tuple(PROPOSERS)
 
 
 def make_place_proposer(**kwargs: Any):
@@ -28,10 +55,14 @@ def make_place_proposer(**kwargs: Any):
 
 
 def make_proposer(name: str, **kwargs: Any):
-    """Build a grasp proposer by name (``antipodal``, ``diffusion``); ``kwargs`` go to its constructor.
+    """Build a grasp proposer by name (see the module table); ``kwargs`` go to its constructor.
 
-    ``diffusion`` loads the shipped checkpoint ``grasp_models/checkpoints/diffusion_v1.pt`` unless
-    ``checkpoint=`` names another file.
+    ``diffusion-raw`` loads the shipped checkpoint ``grasp_models/checkpoints/diffusion_v1.pt`` unless
+    ``checkpoint=`` names another file. The composed ``diffusion`` / ``antipodal+eval`` take
+    ``num_grasps``, ``candidates`` (raw samples asked of the base), ``evaluator`` (checkpoint path,
+    ``"default"`` = ``grasp_models/checkpoints/evaluator_v1.pt``, or None to keep the base ranking),
+    ``refine`` (False: no genetic refinement), ``refiner`` / ``constraints`` / ``base`` (dicts of
+    :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments), ``seed``, ``threads``.
     """
     if name not in PROPOSERS:
         raise ValueError(f"unknown proposer {name!r}; choose one of {sorted(PROPOSERS)}")

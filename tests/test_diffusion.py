@@ -139,11 +139,12 @@ def _propose(proposer, observation, seed):
     return proposer.propose(pts, segmentation=seg, rng=np.random.default_rng(seed), colors=rgb)
 
 
-@pytest.fixture(scope="module")
-def proposer():
+@pytest.fixture(scope="module", params=["diffusion-raw", "diffusion"])
+def proposer(request):
+    """The raw model, and the composed proposer (its samples → filter → refinement → evaluator)."""
     from grasp_models.registry import make_proposer
 
-    return make_proposer("diffusion", num_grasps=32)
+    return make_proposer(request.param, num_grasps=32)
 
 
 def test_proposer_valid_graspset_on_env_observation(proposer, observation):

@@ -122,6 +122,25 @@ def observe(env) -> dict[str, np.ndarray]:
     return obs
 
 
+def prepare_scene(env, seed: int, rng: np.random.Generator, max_removed: int = 7):
+    """Reset to ``seed``, take 0 … ``max_removed`` objects out (``rng``; one always stays), settle.
+
+    Returns ``((points, rgb, segmentation, camera), state)``: the valid points of the observation
+    (world frame, metres) and the physics state to restore before each labelled grasp.
+    """
+    base = env.unwrapped
+    env.reset(seed=seed)
+    on_table = [i for i in range(len(base.objects)) if i not in base.removed]
+    n_remove = int(rng.integers(0, max_removed + 1))
+    for i in rng.permutation(on_table)[: min(n_remove, len(on_table) - 1)]:
+        base.remove_object(int(i))
+    base.settle()
+    obs = observe(env)
+    state = base.get_state_dict()
+    v = obs["valid"] > 0
+    return (obs["points"][v], obs["rgb"][v], obs["segmentation"][v], obs["camera"][v]), state
+
+
 def generate_scene(env, proposer, seed: int, num_antipodal: int = 32, num_perturbed: int = 24,
                    num_random: int = 16, max_removed: int = 7) -> dict[str, np.ndarray]:
     """One labelled scene. Returned arrays (world frame, metres, quaternions wxyz):
@@ -134,16 +153,7 @@ def generate_scene(env, proposer, seed: int, num_antipodal: int = 32, num_pertur
     """
     base = env.unwrapped
     rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
-    on_table = [i for i in range(len(base.objects)) if i not in base.removed]
-    n_remove = int(rng.integers(0, max_removed + 1))
-    for i in rng.permutation(on_table)[: min(n_remove, len(on_table) - 1)]:
-        base.remove_object(int(i))
-    base.settle()
-    obs = observe(env)
-    state = base.get_state_dict()
-    v = obs["valid"] > 0
-    pts, rgb, seg, cam = obs["points"][v], obs["rgb"][v], obs["segmentation"][v], obs["camera"][v]
+    (pts, rgb, seg, cam), state = prepare_scene(env, seed, rng, max_removed)
     anti = proposer.propose(pts, segmentation=seg, rng=rng, colors=rgb)[: num_antipodal]
     parts = [anti]
     src = [np.zeros(len(anti), np.int8)]

@@ -36,7 +36,8 @@ from grasp_models.diffusion.points import (
     encode_grasps,
     sample_model_points,
 )
-from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel
+from grasp_models.grasp_ops import grasp_nms, majority_object_ids
+from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel, local_planes
 from grasp_models.pointcloud import validate_points, voxel_downsample
 from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
@@ -172,9 +173,9 @@ class DiffusionProposer:
             anc = anchors[keep]
             vec = torch.from_numpy(encode_grasps(rot, pos, width, mp.xyz[anc]))
             score = self.model.grasp_quality(out["context"], torch.from_numpy(anc), vec).double().numpy()
-        sel = self._nms(pos, rot, score)
+        sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos)
         pos, rot, width, score = pos[sel], rot[sel], width[sel], score[sel]
-        ids = self._object_ids(pts, segmentation, pos, rot, width)
+        ids = majority_object_ids(pts, segmentation, pos, rot, width)
         return GraspSet.from_matrices(pos, rot, width, score, ids)
 
     # ------------------------------------------------------------------ filters
@@ -211,7 +212,7 @@ class DiffusionProposer:
         for s0 in range(0, len(idx), FILTER_CHUNK):
             sl = idx[s0: s0 + FILTER_CHUNK]
             c = len(sl)
-            lx, ly, lz = _local_planes(PT, pos[sl], rot[sl])                 # candidate-major (c, N) planes
+            lx, ly, lz = local_planes(PT, pos[sl], rot[sl])                 # candidate-major (c, N) planes
             near = (lz >= lo[2]) & (lz <= hi[2]) & (lx >= lo[0]) & (lx <= hi[0]) & (ly >= lo[1]) & (ly <= hi[1])
             flat = np.flatnonzero(near)
             ci = flat // len(P32)                                             # candidate column of each pair
@@ -277,55 +278,3 @@ class DiffusionProposer:
         lo = np.array([-x, -(y + half_w), z_lo - d], dtype=np.float32) - 1e-4
         hi = np.array([x, y + half_w, z_hi], dtype=np.float32) + 1e-4
         return lo, hi
-
-    def _nms(self, pos, rot, score) -> np.ndarray:
-        order = np.argsort(-score, kind="stable")
-        kept: list[int] = []
-        for i in order:
-            if len(kept) >= self.num_grasps:
-                break
-            if kept:
-                k = np.asarray(kept)
-                close = np.sum((pos[k] - pos[i]) ** 2, axis=1) < self.nms_distance ** 2
-                same = close & (rot[k, :, 2] @ rot[i, :, 2] >= self.nms_cos) \
-                    & (np.abs(rot[k, :, 1] @ rot[i, :, 1]) >= self.nms_cos)
-                if same.any():
-                    continue
-            kept.append(int(i))
-        return np.asarray(kept, dtype=np.int64)
-
-    @staticmethod
-    def _object_ids(pts, seg, pos, rot, width) -> np.ndarray:
-        """Majority segmentation id of the object points in each grasp's closing region (−1: none / no seg)."""
-        out = np.full(len(pos), -1, dtype=np.int64)
-        if seg is None or len(pos) == 0:
-            return out
-        obj = seg >= 0
-        P, L = pts[obj].astype(np.float32), seg[obj]
-        if len(P) == 0:
-            return out
-        lx, ly, lz = _local_planes(np.ascontiguousarray(P.T), pos, rot)
-        inside = ((np.abs(lx) <= PAD_HALF_X) & (np.abs(ly) < 0.5 * width.astype(np.float32)[:, None])
-                  & (lz >= PAD_Z_MIN) & (lz <= PAD_Z_MAX))                   # closing region, (K, N)
-        gi, pi = np.nonzero(inside)
-        if len(gi) == 0:
-            return out
-        labels, lab = np.unique(L[pi], return_inverse=True)
-        counts = np.zeros((len(pos), len(labels)), dtype=np.int64)
-        np.add.at(counts, (gi, lab), 1)
-        has = counts.sum(axis=1) > 0
-        out[has] = labels[np.argmax(counts[has], axis=1)]
-        return out
-
-
-def _local_planes(points_t: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
-    """TCP-frame coordinates of N points under c grasps as (3, c, N) float32 planes (x, y, z), candidate-major.
-
-    ``points_t``: (3, N) float32 world points (transposed, contiguous); ``pos`` (c, 3), ``rot`` (c, 3, 3) with
-    local = (p − pos) R. One GEMM; contiguous planes keep the element-wise tests fast.
-    """
-    R = rot.astype(np.float32)
-    c = len(R)
-    planes = (R.transpose(2, 0, 1).reshape(3 * c, 3) @ points_t).reshape(3, c, points_t.shape[1])
-    planes -= np.einsum("cj,cjk->kc", pos.astype(np.float32), R)[:, :, None]
-    return planes

@@ -1,0 +1,128 @@
+"""Feasibility constraints of a parallel-jaw grasp on a tabletop cloud (the filter stage of DM-VLP-Grasp).
+
+A grasp (world frame, metres; TCP +z approach, +y closing, as in :mod:`graspenvs.grasp_set`) is feasible
+when every one of these holds (:meth:`GraspConstraints.check` reports each separately):
+
+* ``workspace`` — the TCP lies inside the grasp primitive's action box;
+* ``width`` — the opening is within [``min_width``, ``PANDA_MAX_WIDTH``];
+* ``approach`` — the approach's world z-component is ≤ ``max_approach_z`` (0.3 as the antipodal
+  proposer: from above down to 17° below horizontal; IK fails far more often beyond);
+* ``table`` — every hand box stays ``table_clearance`` above the table top;
+* ``collision`` — no cloud point inside the :class:`~grasp_models.panda_hand.PandaHandModel` boxes
+  (wrist included, padded by ``collision_padding``);
+* ``support`` — at least ``min_points_in_grasp`` cloud points between the finger pads.
+
+IK reachability of the whole approach is not checked here: it needs the robot (pinocchio through the
+env, :func:`graspenvs.grasp_primitive.plan_grasp`); the workspace box and the approach cone are its
+analytic stand-in, and ``bench/bench_grasp_level.py`` reports how many executed grasps were still
+unreachable.
+
+The cloud is the above-table part of the observation, voxel-downsampled (:meth:`GraspConstraints.cloud`);
+the same cloud feeds the grasp evaluator's crops.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from grasp_models.diffusion.points import TABLE_EPS, TABLE_Z
+from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel, local_planes
+from grasp_models.pointcloud import validate_points, voxel_downsample
+from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
+from graspenvs.grasp_set import PANDA_MAX_WIDTH
+
+CHECK_CHUNK = 128    # candidates per dense test
+CONSTRAINT_NAMES = ("workspace", "width", "approach", "table", "collision", "support")
+
+
+@dataclass(frozen=True)
+class ConstraintReport:
+    """Per-grasp outcome of :meth:`GraspConstraints.check`: ``passed`` (K,) plus one (K,) mask per
+    constraint in ``masks`` (True = satisfied) and ``support`` (K,) points between the pads."""
+
+    passed: np.ndarray
+    masks: dict[str, np.ndarray]
+    support: np.ndarray
+
+
+@dataclass(frozen=True)
+class GraspConstraints:
+    """Feasibility test of grasps against a cloud; see the module docstring for the constraints."""
+
+    min_width: float = 0.01
+    max_approach_z: float = 0.3
+    min_points_in_grasp: int = 10
+    collision_padding: float = 0.003
+    table_clearance: float = 0.002
+    voxel_size: float = 0.004
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.min_width <= PANDA_MAX_WIDTH:
+            raise ValueError(f"min_width must be in (0, {PANDA_MAX_WIDTH}] m, got {self.min_width}")
+        if self.min_points_in_grasp < 1:
+            raise ValueError(f"min_points_in_grasp must be ≥ 1, got {self.min_points_in_grasp}")
+        object.__setattr__(self, "_hand", PandaHandModel(include_wrist=True, padding=self.collision_padding))
+
+    @property
+    def hand(self) -> PandaHandModel:
+        return self._hand  # type: ignore[attr-defined]
+
+    def cloud(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) float32: the above-table points of a world cloud, voxel-downsampled (``voxel_size`` m)."""
+        pts = validate_points(points)
+        above = pts[pts[:, 2] >= TABLE_Z + TABLE_EPS]
+        if len(above) == 0:
+            return np.zeros((0, 3), np.float32)
+        return voxel_downsample(above, self.voxel_size)[0].astype(np.float32)
+
+    def check(self, cloud: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
+              widths: np.ndarray) -> ConstraintReport:
+        """Test K grasps (positions (K, 3) m, rotations (K, 3, 3), widths (K,) m) against ``cloud``
+        (from :meth:`cloud`)."""
+        pos = np.asarray(positions, np.float64).reshape(-1, 3)
+        rot = np.asarray(rotations, np.float64).reshape(-1, 3, 3)
+        w = np.asarray(widths, np.float64).reshape(-1)
+        k = len(pos)
+        finite = np.isfinite(pos).all(1) & np.isfinite(rot).all((1, 2)) & np.isfinite(w)
+        masks = {
+            "workspace": finite & np.all((pos >= WORKSPACE_LOW) & (pos <= WORKSPACE_HIGH), axis=1),
+            "width": finite & (w >= self.min_width - 1e-9) & (w <= PANDA_MAX_WIDTH + 1e-9),
+            "approach": finite & (rot[:, 2, 2] <= self.max_approach_z),
+        }
+        masks["table"] = finite & (self.hand.min_world_z(np.nan_to_num(pos), np.nan_to_num(rot), np.nan_to_num(w))
+                                   >= TABLE_Z + self.table_clearance)
+        collide = np.zeros(k, bool)
+        support = np.zeros(k, np.int64)
+        todo = np.flatnonzero(finite)
+        if len(cloud) and len(todo):
+            pt = np.ascontiguousarray(np.asarray(cloud, np.float32).T)
+            lo, hi = self._bounds()
+            for s in range(0, len(todo), CHECK_CHUNK):
+                sl = todo[s: s + CHECK_CHUNK]
+                lx, ly, lz = local_planes(pt, pos[sl], rot[sl])
+                near = ((lx >= lo[0]) & (lx <= hi[0]) & (ly >= lo[1]) & (ly <= hi[1])
+                        & (lz >= lo[2]) & (lz <= hi[2]))
+                flat = np.flatnonzero(near)
+                ci = flat // pt.shape[1]
+                x, y, z = lx.ravel()[flat], ly.ravel()[flat], lz.ravel()[flat]
+                wp = w[sl].astype(np.float32)[ci]
+                hit = self.hand._mask(x, y, z, wp)
+                collide[sl] = np.bincount(ci[hit], minlength=len(sl)) > 0
+                between = (np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * wp) & (z >= PAD_Z_MIN) & (z <= PAD_Z_MAX)
+                support[sl] = np.bincount(ci[between], minlength=len(sl))
+        masks["collision"] = finite & ~collide
+        masks["support"] = finite & (support >= self.min_points_in_grasp)
+        passed = np.logical_and.reduce([masks[n] for n in CONSTRAINT_NAMES]) if k else np.zeros(0, bool)
+        return ConstraintReport(passed, masks, support)
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """TCP-frame box (lo, hi) around every hand box and the closing region at any opening."""
+        half_w = 0.5 * PANDA_MAX_WIDTH
+        b = self.hand.boxes
+        x = max(h.half_x for h in b)
+        y = max(max(abs(h.y_lo), abs(h.y_hi)) + (half_w if h.finger else 0.0) for h in b)
+        z_lo = min(min(h.z_lo for h in b), PAD_Z_MIN)
+        z_hi = max(max(h.z_hi for h in b), PAD_Z_MAX)
+        return np.array([-x, -y, z_lo], np.float32) - 1e-4, np.array([x, y, z_hi], np.float32) + 1e-4

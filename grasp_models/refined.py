@@ -1,0 +1,249 @@
+"""Post-processing any proposer's samples: constraint filter → genetic refinement → evaluator ranking.
+
+This is the DM-VLP-Grasp stage (diffusion sampling, a feasibility filter, then genetic-algorithm
+refinement) with the GraspGen-style learned evaluator (trained on the generator's own samples,
+:mod:`grasp_models.evaluator`) as the fitness. :class:`EvaluatedProposer` wraps a base proposer:
+
+1. the base proposer's grasps (it is asked for ``candidates`` of them);
+2. :class:`~grasp_models.constraints.GraspConstraints` drops infeasible ones;
+3. each survivor is scored by the evaluator (P(lift and hold));
+4. :class:`GeneticRefiner` evolves the ``population`` best for ``generations`` generations over small
+   pose + width perturbations, maximising the evaluator score under the constraints;
+5. greedy NMS on the evaluator score, top ``num_grasps``; ``scores`` are the evaluator's probabilities.
+
+``evaluator=None`` keeps the base proposer's own ranking after the filter (the "+ filter" ablation);
+``refiner=None`` skips step 4 (the "+ evaluator" ablation).
+
+Choices where the paper is vague (written down here, measured in ``bench/bench_grasp_level.py``):
+
+* **Niching by deterministic crowding.** A plain GA converges on the single best grasp; K proposals
+  must stay spread over the scene. Each child competes only with the parent it is closer to (pose
+  distance: metres + radians × 0.05 m) and replaces it only if fitter — the population keeps one
+  grasp per basin.
+* **Crossover only within a niche.** Two parents are recombined only if their TCPs are within
+  ``mate_distance`` and their approaches within 45°; recombination of grasps on different objects
+  would produce a grasp on neither. Blend crossover: position and width interpolated, rotation
+  slerped (the partner's closing axis flipped first if the two point opposite ways — a parallel
+  jaw is symmetric under a 180° turn about its approach).
+* **Bounded drift.** A descendant may move at most ``max_shift`` m and ``max_turn_deg`` from the
+  sample its lineage started at: the evaluator was trained on that neighbourhood (its data's "near"
+  perturbations) and is not trusted far outside it.
+* **Infeasible children die** (fitness −∞): refinement never returns a grasp that violates a constraint.
+* **A child must be fitter by ``min_gain``** to replace its parent: the evaluator's score of one pose
+  varies by a few hundredths with the crop's point subset, and without a margin the GA would climb
+  that noise (the winner's curse).
+* **One crop order per call.** All evaluator calls of one ``propose`` use the same random order of
+  the cloud, so a child and its parent are judged on the same points (less winner's-curse noise).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation, Slerp
+
+from grasp_models.constraints import CONSTRAINT_NAMES, GraspConstraints
+from grasp_models.grasp_ops import grasp_nms, majority_object_ids
+from grasp_models.pointcloud import validate_points
+from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
+
+ROT_DISTANCE_SCALE = 0.05  # m per radian in the crowding distance
+
+
+@dataclass(frozen=True)
+class GeneticRefiner:
+    """A niching genetic algorithm over grasp poses and widths (see the module docstring).
+
+    Args:
+        population: individuals evolved (the best-scored feasible candidates).
+        generations: rounds of selection → crossover → mutation → crowding replacement.
+        crossover_rate: share of mate pairs recombined (if compatible) before mutation.
+        mutation_pos_sigma: m, Gaussian TCP shift per mutation.
+        mutation_rot_sigma_deg: rotation about a uniformly random axis, angle ~ N(0, this).
+        mutation_width_sigma: m, Gaussian change of the opening.
+        max_shift, max_turn_deg: bound of a lineage's drift from its original sample.
+        mate_distance: m, parents farther apart are not recombined.
+        min_gain: fitness margin a child needs to replace its parent.
+    """
+
+    population: int = 64
+    generations: int = 3
+    crossover_rate: float = 0.5
+    mutation_pos_sigma: float = 0.003
+    mutation_rot_sigma_deg: float = 5.0
+    mutation_width_sigma: float = 0.003
+    max_shift: float = 0.015
+    max_turn_deg: float = 20.0
+    mate_distance: float = 0.03
+    min_gain: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.population < 2 or self.generations < 0:
+            raise ValueError(f"population must be ≥ 2 and generations ≥ 0, got {self.population}, {self.generations}")
+
+    def refine(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, pos: np.ndarray, rot: np.ndarray,
+               width: np.ndarray, score: np.ndarray, rng: np.random.Generator):
+        """Evolve the grasps; returns (pos, rot, width, score, stats) of the final population (all
+        feasible); ``stats`` counts the children made, out of the drift bound, rejected by each
+        constraint, and accepted.
+
+        ``fitness(pos, rot, width) -> (K,)`` scores grasps (higher is better); ``pos`` / ``rot`` /
+        ``width`` / ``score`` are the feasible starting individuals and their fitness.
+        """
+        n = len(pos)
+        stats = {"children": 0, "drifted": 0, **{f"failed_{c}": 0 for c in CONSTRAINT_NAMES}, "accepted": 0}
+        if n < 2 or self.generations == 0:
+            return pos, rot, width, score, stats
+        origin_p, origin_r = pos.copy(), rot.copy()
+        cos_mate = np.cos(np.deg2rad(45.0))
+        for _ in range(self.generations):
+            order = rng.permutation(n)
+            a, b = order[0: n - n % 2: 2], order[1: n - n % 2: 2]
+            # Children start as copies; compatible pairs are recombined with probability crossover_rate.
+            cp = np.concatenate([pos[a], pos[b]])
+            cr = np.concatenate([rot[a], rot[b]])
+            cw = np.concatenate([width[a], width[b]])
+            parent = np.concatenate([a, b])
+            mate = (rng.random(len(a)) < self.crossover_rate) \
+                & (np.linalg.norm(pos[a] - pos[b], axis=1) < self.mate_distance) \
+                & (np.einsum("ij,ij->i", rot[a, :, 2], rot[b, :, 2]) > cos_mate)
+            m = np.flatnonzero(mate)
+            if len(m):
+                t = rng.random(len(m))
+                rb = rot[b[m]].copy()
+                flip = np.einsum("ij,ij->i", rot[a[m], :, 1], rb[:, :, 1]) < 0
+                rb[flip] = rb[flip] @ np.diag([-1.0, -1.0, 1.0])
+                for j, (i, tt) in enumerate(zip(m, t)):
+                    key = Rotation.from_matrix(np.stack([rot[a[i]], rb[j]]))
+                    s = Slerp([0.0, 1.0], key)
+                    cr[i] = s([tt]).as_matrix()[0]
+                    cr[len(a) + i] = s([1.0 - tt]).as_matrix()[0]
+                cp[m] = pos[a[m]] + t[:, None] * (pos[b[m]] - pos[a[m]])
+                cp[len(a) + m] = pos[a[m]] + (1.0 - t[:, None]) * (pos[b[m]] - pos[a[m]])
+                cw[m] = width[a[m]] + t * (width[b[m]] - width[a[m]])
+                cw[len(a) + m] = width[a[m]] + (1.0 - t) * (width[b[m]] - width[a[m]])
+            # Mutation.
+            k = len(cp)
+            cp = cp + rng.normal(0.0, self.mutation_pos_sigma, (k, 3))
+            axis = rng.normal(size=(k, 3))
+            axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+            ang = np.deg2rad(rng.normal(0.0, self.mutation_rot_sigma_deg, k))
+            cr = Rotation.from_rotvec(axis * ang[:, None]).as_matrix() @ cr
+            cw = np.clip(cw + rng.normal(0.0, self.mutation_width_sigma, k), constraints.min_width, PANDA_MAX_WIDTH)
+            # Crowding: each child competes with the closer of its two parents (children i and len(a)+i
+            # come from the pair (a[i], b[i])).
+            d_same = _pose_distance(cp, cr, pos[parent], rot[parent])
+            swapped = np.concatenate([b, a])
+            d_swap = _pose_distance(cp, cr, pos[swapped], rot[swapped])
+            pair_same = d_same[: len(a)] + d_same[len(a):] <= d_swap[: len(a)] + d_swap[len(a):]
+            rival = np.where(np.concatenate([pair_same, pair_same]), parent, swapped)
+            # Drift bound from the rival's lineage origin, then the constraints.
+            shift_ok = np.linalg.norm(cp - origin_p[rival], axis=1) <= self.max_shift
+            turn_ok = _angle(cr, origin_r[rival]) <= np.deg2rad(self.max_turn_deg)
+            ok = shift_ok & turn_ok
+            rep = constraints.check(cloud, cp[ok], cr[ok], cw[ok])
+            ok[ok] = rep.passed
+            stats["children"] += k
+            stats["drifted"] += int(k - (shift_ok & turn_ok).sum())
+            for c in CONSTRAINT_NAMES:
+                stats[f"failed_{c}"] += int((~rep.masks[c]).sum())
+            f = np.full(k, -np.inf)
+            if ok.any():
+                f[ok] = fitness(cp[ok], cr[ok], cw[ok])
+            # Each rival is challenged by exactly one child (a permutation): replace where the child is fitter.
+            win = f > score[rival] + self.min_gain
+            r = rival[win]
+            pos[r], rot[r], width[r], score[r] = cp[win], cr[win], cw[win], f[win]
+            stats["accepted"] += int(win.sum())
+        return pos, rot, width, score, stats
+
+
+def _angle(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad) between matching rotation matrices, sign-symmetric about the approach."""
+    tr = np.einsum("kij,kij->k", ra, rb)
+    tr_flip = np.einsum("kij,kij->k", ra, rb @ np.diag([-1.0, -1.0, 1.0]))
+    return np.arccos(np.clip((np.maximum(tr, tr_flip) - 1.0) / 2.0, -1.0, 1.0))
+
+
+def _pose_distance(pa, ra, pb, rb) -> np.ndarray:
+    return np.linalg.norm(pa - pb, axis=1) + ROT_DISTANCE_SCALE * _angle(ra, rb)
+
+
+class EvaluatedProposer:
+    """A base proposer's samples, filtered, refined and ranked by the grasp evaluator (module docstring).
+
+    Args:
+        base: any proposer with ``propose(points, normals=, segmentation=, rng=, colors=)``; it should
+            return more than ``num_grasps`` grasps (``candidates`` in the registry).
+        evaluator: a :class:`~grasp_models.evaluator.model.GraspEvaluator`, a checkpoint path, or
+            ``"default"`` (the shipped ``evaluator_v1.pt``); None keeps the base proposer's ranking.
+        constraints: the feasibility filter (default :class:`GraspConstraints`).
+        refiner: a :class:`GeneticRefiner` (needs an evaluator) or None.
+        num_grasps: K, the most grasps returned.
+        nms_distance, nms_angle_deg: duplicate suppression on the final ranking.
+        seed: seed of the default rng; threads: torch intra-op threads while scoring (None: leave).
+    """
+
+    def __init__(self, base, evaluator="default", constraints: GraspConstraints | None = None,
+                 refiner: GeneticRefiner | None = None, num_grasps: int = 64, nms_distance: float = 0.01,
+                 nms_angle_deg: float = 20.0, seed: int = 0, threads: int | None = 1) -> None:
+        if num_grasps < 1:
+            raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
+        if isinstance(evaluator, (str, Path)):
+            from grasp_models.evaluator.checkpoint import load_evaluator
+
+            evaluator = load_evaluator(None if evaluator == "default" else evaluator)[0]
+        if refiner is not None and evaluator is None:
+            raise ValueError("genetic refinement maximises the evaluator score: give an evaluator")
+        self.base, self.evaluator, self.refiner = base, evaluator, refiner
+        self.constraints = constraints or GraspConstraints()
+        self.num_grasps = int(num_grasps)
+        self.nms_distance, self.nms_cos = float(nms_distance), float(np.cos(np.deg2rad(nms_angle_deg)))
+        self.seed, self.threads = int(seed), threads
+        self.last_stats: dict[str, int] = {}
+
+    def propose(self, points: np.ndarray, normals: np.ndarray | None = None,
+                segmentation: np.ndarray | None = None, rng: np.random.Generator | None = None,
+                colors: np.ndarray | None = None) -> GraspSet:
+        """Up to ``num_grasps`` feasible grasps sorted by evaluator score (world frame, as the base's).
+
+        ``last_stats`` afterwards holds the counts of each stage (base samples, feasible, returned).
+        """
+        pts = validate_points(points)
+        rng = np.random.default_rng(self.seed) if rng is None else rng
+        g = self.base.propose(pts, normals=normals, segmentation=segmentation, rng=rng, colors=colors)
+        cloud = self.constraints.cloud(pts)
+        ok = self.constraints.check(cloud, g.positions, g.rotations, g.widths).passed
+        pos, rot, width, score = (g.positions[ok].copy(), g.rotations[ok].copy(), g.widths[ok].astype(np.float64),
+                                  g.scores[ok].astype(np.float64))
+        self.last_stats = {"base": len(g), "feasible": int(ok.sum())}
+        if self.evaluator is not None and len(pos):
+            crop_seed = int(rng.integers(0, 2**63))
+            extra = self.evaluator.cloud_features(cloud)
+            prev = torch.get_num_threads()
+            if self.threads is not None:
+                torch.set_num_threads(self.threads)
+            try:
+                def fitness(p, r, w):
+                    return self.evaluator.score(cloud, p, r, w, np.random.default_rng(crop_seed), extra)
+
+                score = fitness(pos, rot, width)
+                if self.refiner is not None:
+                    top = np.argsort(-score, kind="stable")[: self.refiner.population]
+                    rest = np.setdiff1d(np.arange(len(pos)), top)
+                    p2, r2, w2, s2, ga = self.refiner.refine(fitness, self.constraints, cloud, pos[top], rot[top],
+                                                         width[top], score[top], rng)
+                    pos, rot = np.concatenate([p2, pos[rest]]), np.concatenate([r2, rot[rest]])
+                    width, score = np.concatenate([w2, width[rest]]), np.concatenate([s2, score[rest]])
+                    self.last_stats.update(ga)
+            finally:
+                if self.threads is not None:
+                    torch.set_num_threads(prev)
+        sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos)
+        pos, rot, width, score = pos[sel], rot[sel], width[sel], score[sel]
+        self.last_stats["returned"] = len(sel)
+        ids = majority_object_ids(pts, None if segmentation is None else np.asarray(segmentation), pos, rot, width)
+        return GraspSet.from_matrices(pos, rot, width, score, ids)

@@ -1,0 +1,214 @@
+"""Grasp evaluator, constraint filter, genetic refinement and the composed proposers."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from grasp_models.constraints import CONSTRAINT_NAMES, GraspConstraints
+from grasp_models.evaluator.checkpoint import DEFAULT_CHECKPOINT, load_evaluator, save_evaluator
+from grasp_models.evaluator.features import GRASP_FEATURES, POINT_FEATURES, grasp_crops
+from grasp_models.evaluator.model import GraspEvaluator
+from grasp_models.refined import EvaluatedProposer, GeneticRefiner
+from grasp_models.registry import make_proposer
+from graspenvs.grasp_set import GraspSet, quat_wxyz_to_matrix
+
+FIXTURE = Path(__file__).with_name("data") / "evaluator_scene.npz"  # held-out scene (seed 90000, seen split)
+
+
+@pytest.fixture(scope="module")
+def scene() -> dict[str, np.ndarray]:
+    with np.load(FIXTURE) as z:
+        d = {k: z[k] for k in z.files}
+    d["rot"] = quat_wxyz_to_matrix(d["grasp_quat_wxyz"].astype(np.float64))
+    return d
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)
+
+
+def _good(scene) -> np.ndarray:
+    """Indices of labelled grasps that lifted an object and pass the constraints."""
+    c = GraspConstraints()
+    ok = c.check(scene["cloud"], scene["grasp_pos"], scene["rot"], scene["grasp_width"]).passed
+    return np.flatnonzero(ok & (scene["lifted"] >= 0))
+
+
+# ---------------------------------------------------------------- constraints
+def test_each_constraint_rejects_its_violation(scene):
+    c = GraspConstraints()
+    i = _good(scene)[0]
+    p, R, w = scene["grasp_pos"][i].astype(np.float64), scene["rot"][i], float(scene["grasp_width"][i])
+    up = R @ np.diag([1.0, -1.0, -1.0])  # approach pointing up (a proper rotation)
+    cases = {
+        "workspace": (p + [2.0, 0.0, 0.0], R, w),
+        "width": (p, R, 0.005),
+        "approach": (p, up, w),
+        "table": (np.array([p[0], p[1], -0.02]), R, w),
+        "collision": (p + 0.04 * R[:, 2], R, w),          # 4 cm deeper: palm into the object
+        "support": (p - 0.05 * R[:, 2], R, w),            # 5 cm back: nothing between the pads
+    }
+    base = c.check(scene["cloud"], p[None], R[None], np.array([w]))
+    assert base.passed.all()
+    for name, (pp, rr, ww) in cases.items():
+        rep = c.check(scene["cloud"], np.asarray(pp)[None], rr[None], np.array([ww]))
+        assert not rep.passed[0] and not rep.masks[name][0], name
+    nan = c.check(scene["cloud"], np.full((1, 3), np.nan), R[None], np.array([w]))
+    assert not nan.passed[0] and all(not nan.masks[n][0] for n in CONSTRAINT_NAMES)
+
+
+def test_constraints_match_the_dense_hand_test(scene):
+    c = GraspConstraints()
+    rep = c.check(scene["cloud"], scene["grasp_pos"], scene["rot"], scene["grasp_width"])
+    dense = c.hand.count_collisions(scene["cloud"], scene["grasp_pos"], scene["rot"], scene["grasp_width"])
+    np.testing.assert_array_equal(rep.masks["collision"], dense == 0)
+
+
+# ---------------------------------------------------------------- features and model
+def test_crops_are_in_the_grasp_frame(scene):
+    i = _good(scene)[:4]
+    pts, mask, g = grasp_crops(scene["cloud"], scene["grasp_pos"][i], scene["rot"][i], scene["grasp_width"][i],
+                               np.random.default_rng(0))
+    assert pts.shape == (4, 128, len(POINT_FEATURES)) and g.shape == (4, len(GRASP_FEATURES))
+    assert mask.any(1).all() and np.all(pts[~mask] == 0)
+    # Points flagged between the pads have |y| < width / 2 (pad_offset < 0) and the support count agrees.
+    between = pts[..., 4] > 0.5
+    assert np.all(pts[..., 3][between] < 0) and np.all(g[:, 4] > 0)
+    np.testing.assert_allclose(g[:, 0], scene["grasp_width"][i] / 0.08, rtol=1e-6)
+
+
+def test_tiny_training_loss_falls(tmp_path, small_env):
+    """Physics labels of a tiny generated scene, then a few epochs: the loss falls."""
+    from grasp_models.antipodal import AntipodalProposer
+    from grasp_models.diffusion.proposer import DiffusionProposer
+    from grasp_models.evaluator.data_gen import generate_scene
+    from grasp_models.evaluator.train import train
+
+    d = generate_scene(small_env, DiffusionProposer(num_grasps=16), AntipodalProposer(num_grasps=16),
+                       GraspConstraints(), seed=7, num_diffusion=4, num_antipodal=4, num_near=4, num_far=2,
+                       num_random=2)
+    n = len(d["lifted"])
+    assert 8 <= n <= 16 and d["failure"].shape == (n,) and len(d["cloud"]) > 20
+    assert set(np.unique(d["grasp_source"])) <= {0, 1, 2, 3, 4}
+    assert np.all((d["lifted"] >= 0) == (d["failure"] == 0))
+    d["gen_time_s"] = np.float64(0.0)
+    np.savez(tmp_path / "scene_000007.npz", **d)
+    log = tmp_path / "log.jsonl"
+    _, meta = train(tmp_path, [], epochs=40, batch=8, lr=3e-3, threads=1, log=log, progress=False)
+    losses = [json.loads(x)["loss"] for x in log.read_text().splitlines()]
+    assert len(losses) == 40 and all(np.isfinite(losses))
+    assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
+    assert meta["train_grasps"] == n
+
+
+def test_shipped_evaluator_prefers_grasps_on_the_object(scene):
+    """A known-good grasp scores higher than the same grasp moved 3 cm back off the object."""
+    model, meta = load_evaluator()
+    good = _good(scene)
+    assert len(good) >= 5
+    p, R, w = scene["grasp_pos"][good].astype(np.float64), scene["rot"][good], scene["grasp_width"][good]
+    off = p - 0.03 * R[:, 2]
+    s_good = model.score(scene["cloud"], p, R, w, np.random.default_rng(0))
+    s_off = model.score(scene["cloud"], off, R, w, np.random.default_rng(0))
+    assert np.all(s_good > s_off)
+    assert np.median(s_good) > 0.5 > np.median(s_off)
+    assert meta["train_grasps"] > 10_000
+
+
+def test_checkpoint_round_trip_and_clear_errors(tmp_path, scene):
+    torch.manual_seed(0)
+    m = GraspEvaluator({"point_hidden": 16, "point_width": 32, "head_hidden": 32})
+    path = tmp_path / "ev.pt"
+    save_evaluator(path, m, {"note": "tiny"})
+    m2, meta = load_evaluator(path)
+    args = (scene["cloud"], scene["grasp_pos"][:8], scene["rot"][:8], scene["grasp_width"][:8])
+    np.testing.assert_array_equal(m.score(*args, np.random.default_rng(1)), m2.score(*args, np.random.default_rng(1)))
+    assert meta == {"note": "tiny"}
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(RuntimeError, match="corrupt.*evaluator"):
+        load_evaluator(bad)
+    with pytest.raises(FileNotFoundError, match="train_evaluator"):
+        load_evaluator(tmp_path / "missing.pt")
+    from grasp_models.diffusion.checkpoint import DEFAULT_CHECKPOINT as DIFFUSION
+
+    with pytest.raises(ValueError, match="not a grasp evaluator"):
+        load_evaluator(DIFFUSION)
+    assert DEFAULT_CHECKPOINT.stat().st_size < 2_000_000
+
+
+# ---------------------------------------------------------------- refinement and composition
+class _FixedProposer:
+    """The fixture's labelled grasps as a proposer (no model)."""
+
+    def __init__(self, scene):
+        self.g = GraspSet(scene["grasp_pos"].astype(np.float64), scene["grasp_quat_wxyz"].astype(np.float64),
+                          scene["grasp_width"].astype(np.float64), np.zeros(len(scene["lifted"])),
+                          np.full(len(scene["lifted"]), -1))
+
+    def propose(self, points, normals=None, segmentation=None, rng=None, colors=None):
+        return self.g
+
+
+def test_refinement_never_returns_an_infeasible_grasp(scene):
+    c = GraspConstraints()
+    ok = c.check(scene["cloud"], scene["grasp_pos"], scene["rot"], scene["grasp_width"]).passed
+    pos, rot, w = scene["grasp_pos"][ok].astype(np.float64), scene["rot"][ok], scene["grasp_width"][ok].astype(np.float64)
+
+    def deeper(p, r, _w):  # adversarial fitness: rewards pushing the hand into the pile
+        return 100.0 * np.einsum("ij,ij->i", p, r[:, :, 2])  # cm
+
+    ga = GeneticRefiner(population=len(pos), generations=6, mutation_pos_sigma=0.006)
+    rng = np.random.default_rng(0)
+    p2, r2, w2, s2, stats = ga.refine(deeper, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(), deeper(pos, rot, w), rng)
+    assert c.check(scene["cloud"], p2, r2, w2).passed.all()
+    assert stats["failed_collision"] > 0 and 0 < stats["accepted"] < stats["children"]  # it was pushed into the pile
+    assert np.all(s2 >= deeper(pos, rot, w) - 1e-12)          # crowding never makes an individual worse
+    assert np.any(s2 > deeper(pos, rot, w))                   # and it does climb
+    assert np.all(np.linalg.norm(p2 - pos, axis=1) <= ga.max_shift + 1e-9)
+    np.testing.assert_allclose(np.einsum("kij,kil->kjl", r2, r2), np.broadcast_to(np.eye(3), r2.shape), atol=1e-9)
+
+
+def test_evaluated_proposer_feasible_deterministic_and_names_true(scene):
+    prop = EvaluatedProposer(_FixedProposer(scene), "default", refiner=GeneticRefiner(), num_grasps=16)
+    pts = scene["points"]
+    a = prop.propose(pts, rng=np.random.default_rng(3))
+    b = prop.propose(pts, rng=np.random.default_rng(3))
+    c = prop.propose(pts, rng=np.random.default_rng(4))
+    assert 0 < len(a) <= 16
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.scores, b.scores)
+    assert not np.array_equal(a.positions, c.positions)
+    assert np.all(np.diff(a.scores) <= 0) and np.all((a.scores >= 0) & (a.scores <= 1))
+    cloud = prop.constraints.cloud(pts)
+    assert prop.constraints.check(cloud, a.positions, a.rotations, a.widths).passed.all()
+    # Without refinement every proposal is one of the base proposer's own grasps.
+    plain = EvaluatedProposer(_FixedProposer(scene), "default", refiner=None, num_grasps=16).propose(pts)
+    d = np.linalg.norm(plain.positions[:, None] - scene["grasp_pos"][None], axis=2).min(1)
+    assert np.all(d < 1e-6)
+    # The evaluator ranks the fixture's successes above its failures.
+    s = prop.evaluator.score(cloud, scene["grasp_pos"], scene["rot"], scene["grasp_width"], np.random.default_rng(0))
+    from grasp_models.evaluator.train import auc
+
+    assert auc(s, scene["lifted"] >= 0) > 0.75
+
+
+def test_registry_names():
+    with pytest.raises(ValueError, match="antipodal\\+eval"):
+        make_proposer("nope")
+    with pytest.raises(ValueError, match="needs an evaluator|give an evaluator"):
+        make_proposer("antipodal+eval", evaluator=None, refine=True)
+    d = make_proposer("diffusion", num_grasps=8)
+    from grasp_models.diffusion.proposer import DiffusionProposer
+
+    assert isinstance(d, EvaluatedProposer) and isinstance(d.base, DiffusionProposer) and d.refiner is not None
+    assert isinstance(make_proposer("diffusion-raw", num_grasps=8), DiffusionProposer)
