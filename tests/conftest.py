@@ -31,3 +31,14 @@ def small_env():
     env = gym.make("graspenvs/ClutterPick-v0", num_objects=6, camera_width=64, camera_height=64)
     yield env
     env.close()
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One torch thread: on a shared 2-core machine, 2 threads per process oversubscribe and run ~10× slower."""
+    import torch
+
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)

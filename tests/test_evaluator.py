@@ -28,12 +28,7 @@ def scene() -> dict[str, np.ndarray]:
     return d
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _good(scene) -> np.ndarray:

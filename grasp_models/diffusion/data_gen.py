@@ -184,6 +184,46 @@ def _file_stats(d, seed: int) -> dict:
             "gen_time_s": float(d["gen_time_s"])}
 
 
+def write_scenes(out: str | Path, seeds: list[int], wid: int, make) -> list[dict]:
+    """``make(seed)`` → scene dict for each seed without a ``scene_XXXXXX.npz`` in ``out`` yet (resume),
+    saved atomically (a killed run leaves no half-written file); returns per-scene stats."""
+    stats = []
+    for s in seeds:
+        path = Path(out) / f"scene_{s:06d}.npz"
+        if path.exists():
+            d = dict(np.load(path))
+        else:
+            t0 = time.perf_counter()
+            d = make(s)
+            d["gen_time_s"] = np.float64(time.perf_counter() - t0)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez_compressed(tmp, **d)
+            tmp.replace(path)
+            print(f"[w{wid}] scene {s}: {len(d['lifted'])} grasps, {(d['lifted'] >= 0).mean():.2f} positive, "
+                  f"{d['gen_time_s']:.1f} s", flush=True)
+        stats.append(_file_stats(d, s))
+    return stats
+
+
+def map_workers(worker, jobs: list) -> list:
+    """``worker`` over ``jobs``, flattened: in this process for one job, else one process per job."""
+    if len(jobs) == 1:
+        return list(worker(jobs[0]))
+    with mp.get_context("forkserver").Pool(len(jobs)) as pool:
+        return [s for part in pool.map(worker, jobs) for s in part]
+
+
+def summarise(stats: list[dict], wall_s: float | None, **extra) -> dict:
+    """Totals over per-scene stats (grasps, positives, failure counts, times) plus ``extra``."""
+    n_g = sum(s["grasps"] for s in stats)
+    n_p = sum(s["positives"] for s in stats)
+    fails = np.sum([s["failures"] for s in stats], axis=0).tolist() if stats else [0] * len(FAILURE_CODES)
+    return {"scenes": len(stats), "grasps": n_g, "positives": n_p, "positive_rate": n_p / max(n_g, 1),
+            "failure_counts": dict(zip(FAILURE_CODES, fails)),
+            "wall_time_s": None if wall_s is None else round(wall_s, 1),
+            "scene_time_s_sum": round(sum(s["gen_time_s"] for s in stats), 1), **extra}
+
+
 def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
     wid, seeds, out, kw = args
     import torch
@@ -196,19 +236,8 @@ def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
 
     env = gym.make("graspenvs/ClutterPick-v0", split="seen", num_objects=kw["num_objects"])
     proposer = AntipodalProposer(num_grasps=64)
-    stats = []
-    for s in seeds:
-        path = Path(out) / f"scene_{s:06d}.npz"
-        if path.exists():  # resume
-            d = np.load(path)
-        else:
-            t0 = time.perf_counter()
-            d = generate_scene(env, proposer, s, kw["num_antipodal"], kw["num_perturbed"], kw["num_random"])
-            d["gen_time_s"] = np.float64(time.perf_counter() - t0)
-            np.savez_compressed(path, **d)
-            print(f"[w{wid}] scene {s}: {len(d['lifted'])} grasps, {(d['lifted'] >= 0).mean():.2f} positive, "
-                  f"{time.perf_counter() - t0:.1f} s", flush=True)
-        stats.append(_file_stats(d, s))
+    stats = write_scenes(out, seeds, wid, lambda s: generate_scene(
+        env, proposer, s, kw["num_antipodal"], kw["num_perturbed"], kw["num_random"]))
     env.close()
     return stats
 
@@ -235,19 +264,10 @@ def main(argv: list[str] | None = None) -> None:
     t0 = time.perf_counter()
     if args.summarise:
         stats = [_file_stats(np.load(f), int(np.load(f)["seed"])) for f in sorted(out.glob("scene_*.npz"))]
-    elif args.workers == 1:
-        stats = _worker(chunks[0])
     else:
-        with mp.get_context("forkserver").Pool(args.workers) as pool:
-            stats = [s for part in pool.map(_worker, chunks) for s in part]
-    wall = time.perf_counter() - t0
-    n_g = sum(s["grasps"] for s in stats)
-    n_p = sum(s["positives"] for s in stats)
-    fails = np.sum([s["failures"] for s in stats], axis=0).tolist()
-    summary = {"scenes": len(stats), "grasps": n_g, "positives": n_p, "positive_rate": n_p / max(n_g, 1),
-               "failure_counts": dict(zip(FAILURE_CODES, fails)), "wall_time_s": None if args.summarise else round(wall, 1),
-               "scene_time_s_sum": round(sum(s["gen_time_s"] for s in stats), 1),
-               "workers": args.workers, "seed": args.seed, "split": "seen", **kw}
+        stats = map_workers(_worker, chunks)
+    summary = summarise(stats, None if args.summarise else time.perf_counter() - t0, workers=args.workers,
+                        seed=args.seed, split="seen", **kw)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
 

@@ -39,20 +39,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import time
 from pathlib import Path
 
 import numpy as np
 
 from grasp_models.diffusion.data_gen import (
-    FAILURE_CODES,
     STORED_POINTS,
-    _file_stats,
     label_grasps,
+    map_workers,
     perturb,
     prepare_scene,
     random_grasps,
+    summarise,
+    write_scenes,
 )
 from graspenvs.grasp_set import GraspSet
 
@@ -136,21 +136,7 @@ def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
         from grasp_models.registry import make_proposer
 
         kw["refined"] = make_proposer("diffusion", num_grasps=64, evaluator=ref_ckpt)
-    stats = []
-    for s in seeds:
-        path = Path(out) / f"scene_{s:06d}.npz"
-        if path.exists():  # resume
-            d = dict(np.load(path))
-        else:
-            t0 = time.perf_counter()
-            d = generate_scene(env, diffusion, antipodal, constraints, s, **kw)
-            d["gen_time_s"] = np.float64(time.perf_counter() - t0)
-            tmp = path.with_suffix(".tmp.npz")
-            np.savez_compressed(tmp, **d)
-            tmp.replace(path)  # a killed run leaves no half-written scene
-            print(f"[w{wid}] scene {s}: {len(d['lifted'])} grasps, {(d['lifted'] >= 0).mean():.2f} positive, "
-                  f"{d['gen_time_s']:.1f} s", flush=True)
-        stats.append(_file_stats(d, s))
+    stats = write_scenes(out, seeds, wid, lambda s: generate_scene(env, diffusion, antipodal, constraints, s, **kw))
     env.close()
     return stats
 
@@ -177,18 +163,8 @@ def main(argv: list[str] | None = None) -> None:
           **{f"num_{n}": getattr(args, f"num_{n}") for n in SOURCES}}
     chunks = [(w, seeds[w:: args.workers], str(out), dict(kw)) for w in range(args.workers)]
     t0 = time.perf_counter()
-    if args.workers == 1:
-        stats = _worker(chunks[0])
-    else:
-        with mp.get_context("forkserver").Pool(args.workers) as pool:
-            stats = [s for part in pool.map(_worker, chunks) for s in part]
-    n_g = sum(s["grasps"] for s in stats)
-    n_p = sum(s["positives"] for s in stats)
-    fails = np.sum([s["failures"] for s in stats], axis=0).tolist()
-    summary = {"scenes": len(stats), "grasps": n_g, "positives": n_p, "positive_rate": n_p / max(n_g, 1),
-               "failure_counts": dict(zip(FAILURE_CODES, fails)), "wall_time_s": round(time.perf_counter() - t0, 1),
-               "scene_time_s_sum": round(sum(s["gen_time_s"] for s in stats), 1), "workers": args.workers,
-               "seed": args.seed, **kw}
+    stats = map_workers(_worker, chunks)
+    summary = summarise(stats, time.perf_counter() - t0, workers=args.workers, seed=args.seed, **kw)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
 

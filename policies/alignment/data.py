@@ -25,11 +25,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import time
 from pathlib import Path
 
 import numpy as np
+
+from grasp_models.diffusion.data_gen import map_workers
 
 STORED_POINTS = 1024  # object points (above the table) kept per scene
 NUM_PROPOSALS = 64
@@ -132,11 +133,7 @@ def main(argv: list[str] | None = None) -> None:
     kw = {"instructions": args.instructions, "proposer": args.proposer}
     jobs = [(w, args.task, seeds[w:: args.workers], str(out), kw) for w in range(args.workers)]
     t0 = time.perf_counter()
-    if args.workers == 1:
-        stats = _worker(jobs[0])
-    else:
-        with mp.get_context("forkserver").Pool(args.workers) as pool:
-            stats = [s for part in pool.map(_worker, jobs) for s in part]
+    stats = map_workers(_worker, jobs)
     files = sorted(out.glob(f"{args.task}_*.npz"))
     summary = {"task": args.task, "scenes_written_now": len(stats), "scene_files": len(files),
                "decisions_written_now": sum(s["decisions"] for s in stats),
