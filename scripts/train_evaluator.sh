@@ -13,7 +13,7 @@ D=${DATA:-data/evaluator}
 GEN="$PY -m grasp_models.evaluator.data_gen --workers ${WORKERS:-2}"
 $GEN --out "$D/val_seen" --scenes 30 --seed 90000
 $GEN --out "$D/val_unseen" --scenes 30 --seed 90000 --split unseen
-$GEN --out "$D/train" --scenes "${SCENES:-360}" --seed 50000
+$GEN --out "$D/train" --scenes "${SCENES:-480}" --seed 50000
 $PY -m grasp_models.evaluator.train --data "$D/train" --val "$D/val_seen" "$D/val_unseen" --epochs 30 --out "$D/round1.pt"
 $GEN --out "$D/train_round2" --scenes "${SCENES2:-120}" --seed 70000 --num-diffusion 12 --num-antipodal 6 \
     --num-near 12 --num-far 2 --num-random 2 --num-refined 24 --refined-from "$D/round1.pt"

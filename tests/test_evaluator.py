@@ -117,6 +117,10 @@ def test_shipped_evaluator_prefers_grasps_on_the_object(scene):
     assert np.all(s_good > s_off)
     assert np.median(s_good) > 0.5 > np.median(s_off)
     assert meta["train_grasps"] > 10_000
+    with pytest.raises(ValueError, match="finite"):
+        model.score(scene["cloud"], np.full((1, 3), np.nan), R[:1], w[:1], np.random.default_rng(0))
+    with pytest.raises(ValueError, match="expected positions"):
+        model.score(scene["cloud"], p[:2], R[:1], w[:2], np.random.default_rng(0))
 
 
 def test_checkpoint_round_trip_and_clear_errors(tmp_path, scene):

@@ -30,7 +30,7 @@ the diffusion training seeds 0 … 9999 nor the held-out benchmark seeds 100000+
 
 Run::
 
-    python -m grasp_models.evaluator.data_gen --out data/evaluator/train --scenes 360 --seed 50000
+    python -m grasp_models.evaluator.data_gen --out data/evaluator/train --scenes 480 --seed 50000
     python -m grasp_models.evaluator.data_gen --out data/evaluator/val_seen --scenes 40 --seed 90000
     python -m grasp_models.evaluator.data_gen --out data/evaluator/val_unseen --scenes 40 --seed 90000 --split unseen
 """
@@ -144,7 +144,7 @@ def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="data/evaluator/train", help="output folder (git-ignored)")
-    ap.add_argument("--scenes", type=int, default=360)
+    ap.add_argument("--scenes", type=int, default=480)
     ap.add_argument("--seed", type=int, default=50_000, help="scene i uses env seed SEED + i")
     ap.add_argument("--split", default="seen", choices=sorted(SPLIT_OBJECTS))
     ap.add_argument("--workers", type=int, default=2, help="processes (one simulator each)")

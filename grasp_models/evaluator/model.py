@@ -56,7 +56,14 @@ class GraspEvaluator(nn.Module):
               rng: np.random.Generator, cloud_features: np.ndarray | None = None) -> np.ndarray:
         """P(lift and hold) (K,) float64 for K grasps on ``cloud`` (see :func:`grasp_crops`);
         ``cloud_features`` from :meth:`cloud_features` (computed here when None)."""
-        if len(positions) == 0:
+        positions, rotations, widths = (np.asarray(a, np.float64) for a in (positions, rotations, widths))
+        k = len(positions)
+        if positions.shape != (k, 3) or rotations.shape != (k, 3, 3) or widths.shape != (k,):
+            raise ValueError(f"expected positions (K, 3), rotations (K, 3, 3), widths (K,); got {positions.shape}, "
+                             f"{rotations.shape}, {widths.shape}")
+        if not (np.isfinite(positions).all() and np.isfinite(rotations).all() and np.isfinite(widths).all()):
+            raise ValueError("grasp positions, rotations and widths must be finite (got NaN or inf)")
+        if k == 0:
             return np.zeros(0)
         if cloud_features is None:
             cloud_features = self.cloud_features(cloud)
