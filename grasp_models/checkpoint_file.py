@@ -75,3 +75,13 @@ def load_weights(module: torch.nn.Module, payload: dict[str, Any], path: str | P
         module.load_state_dict(payload["state_dict"], strict=True)
     except RuntimeError as exc:
         raise ValueError(f"{what} {path}: weights do not fit its config ({exc}); {hint}") from exc
+
+
+def load_module(path: str | Path, fmt: str, version: int, what: str, hint: str, build):
+    """Read ``path`` (:func:`read_checkpoint`), build the module with ``build(config)``, load its weights
+    (:func:`load_weights`) → (module in eval mode, meta dict)."""
+    payload = read_checkpoint(path, fmt, version, what, hint)
+    module = build(payload["config"])
+    load_weights(module, payload, path, what, hint)
+    module.eval()
+    return module, dict(payload.get("meta", {}))

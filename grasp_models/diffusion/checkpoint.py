@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from grasp_models.checkpoint_file import load_weights, read_checkpoint, weights_digest, write_checkpoint
+from grasp_models.checkpoint_file import load_module, weights_digest, write_checkpoint
 from grasp_models.diffusion.model import DiffusionGraspModel
 
 __all__ = ["load_checkpoint", "save_checkpoint", "weights_digest"]
@@ -42,8 +42,4 @@ def load_checkpoint(path: str | Path | None = None) -> tuple[DiffusionGraspModel
             whose weights do not fit its config.
     """
     path = Path(DEFAULT_CHECKPOINT if path is None else path)
-    payload = read_checkpoint(path, FORMAT, VERSION, WHAT, REGENERATE_HINT)
-    model = DiffusionGraspModel(payload["config"])
-    load_weights(model, payload, path, WHAT, REGENERATE_HINT)
-    model.eval()
-    return model, dict(payload.get("meta", {}))
+    return load_module(path, FORMAT, VERSION, WHAT, REGENERATE_HINT, DiffusionGraspModel)

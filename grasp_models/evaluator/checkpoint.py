@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from grasp_models.checkpoint_file import load_weights, read_checkpoint, write_checkpoint
+from grasp_models.checkpoint_file import load_module, write_checkpoint
 from grasp_models.evaluator.model import GraspEvaluator
 
 FORMAT = "graspenvs-grasp-evaluator"
@@ -28,8 +28,4 @@ def load_evaluator(path: str | Path | None = None) -> tuple[GraspEvaluator, dict
     weights that do not fit), each naming the file and how to regenerate it.
     """
     path = Path(DEFAULT_CHECKPOINT if path is None else path)
-    payload = read_checkpoint(path, FORMAT, VERSION, WHAT, REGENERATE_HINT)
-    model = GraspEvaluator(payload["config"])
-    load_weights(model, payload, path, WHAT, REGENERATE_HINT)
-    model.eval()
-    return model, dict(payload.get("meta", {}))
+    return load_module(path, FORMAT, VERSION, WHAT, REGENERATE_HINT, GraspEvaluator)
