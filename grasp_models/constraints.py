@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasp_models.diffusion.points import TABLE_EPS, TABLE_Z
-from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel, local_planes
+from grasp_models.panda_hand import PandaHandModel, between_pads, local_planes
 from grasp_models.pointcloud import validate_points, voxel_downsample
 from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
 from graspenvs.grasp_set import PANDA_MAX_WIDTH
@@ -98,7 +98,7 @@ class GraspConstraints:
         todo = np.flatnonzero(finite)
         if len(cloud) and len(todo):
             pt = np.ascontiguousarray(np.asarray(cloud, np.float32).T)
-            lo, hi = self._bounds()
+            lo, hi = self.hand.local_bounds()
             for s in range(0, len(todo), CHECK_CHUNK):
                 sl = todo[s: s + CHECK_CHUNK]
                 lx, ly, lz = local_planes(pt, pos[sl], rot[sl])
@@ -110,19 +110,9 @@ class GraspConstraints:
                 wp = w[sl].astype(np.float32)[ci]
                 hit = self.hand._mask(x, y, z, wp)
                 collide[sl] = np.bincount(ci[hit], minlength=len(sl)) > 0
-                between = (np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * wp) & (z >= PAD_Z_MIN) & (z <= PAD_Z_MAX)
+                between = between_pads(x, y, z, wp)
                 support[sl] = np.bincount(ci[between], minlength=len(sl))
         masks["collision"] = finite & ~collide
         masks["support"] = finite & (support >= self.min_points_in_grasp)
         passed = np.logical_and.reduce([masks[n] for n in CONSTRAINT_NAMES]) if k else np.zeros(0, bool)
         return ConstraintReport(passed, masks, support)
-
-    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """TCP-frame box (lo, hi) around every hand box and the closing region at any opening."""
-        half_w = 0.5 * PANDA_MAX_WIDTH
-        b = self.hand.boxes
-        x = max(h.half_x for h in b)
-        y = max(max(abs(h.y_lo), abs(h.y_hi)) + (half_w if h.finger else 0.0) for h in b)
-        z_lo = min(min(h.z_lo for h in b), PAD_Z_MIN)
-        z_hi = max(max(h.z_hi for h in b), PAD_Z_MAX)
-        return np.array([-x, -y, z_lo], np.float32) - 1e-4, np.array([x, y, z_hi], np.float32) + 1e-4

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, local_planes
+from grasp_models.panda_hand import between_pads, local_planes
 
 
 def grasp_nms(pos: np.ndarray, rot: np.ndarray, score: np.ndarray, k: int, distance: float,
@@ -44,8 +44,7 @@ def majority_object_ids(pts: np.ndarray, seg: np.ndarray | None, pos: np.ndarray
     if len(P) == 0:
         return out
     lx, ly, lz = local_planes(np.ascontiguousarray(P.T), pos, rot)
-    inside = ((np.abs(lx) <= PAD_HALF_X) & (np.abs(ly) < 0.5 * np.asarray(width, np.float32)[:, None])
-              & (lz >= PAD_Z_MIN) & (lz <= PAD_Z_MAX))                   # closing region, (K, N)
+    inside = between_pads(lx, ly, lz, np.asarray(width, np.float32)[:, None])  # closing region, (K, N)
     gi, pi = np.nonzero(inside)
     if len(gi) == 0:
         return out

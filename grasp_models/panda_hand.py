@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graspenvs.grasp_set import PANDA_MAX_WIDTH
+
 TCP_OFFSET_FROM_HAND = 0.1034  # m, panda_hand → panda_hand_tcp along +z (urdf)
 FINGER_ORIGIN_Z = 0.0584 - TCP_OFFSET_FROM_HAND  # -0.0450 m, finger frame origin in TCP z
 
@@ -133,9 +135,20 @@ class PandaHandModel:
     def closing_region_mask(local: np.ndarray, widths: np.ndarray | float) -> np.ndarray:
         """Boolean (M,): TCP-frame points between the two finger pads (the volume the pads sweep)."""
         local = np.asarray(local, dtype=np.float64).reshape(-1, 3)
-        w = np.broadcast_to(widths, local[:, 0].shape)
-        return ((np.abs(local[:, 0]) <= PAD_HALF_X) & (np.abs(local[:, 1]) < 0.5 * w)
-                & (local[:, 2] >= PAD_Z_MIN) & (local[:, 2] <= PAD_Z_MAX))
+        return between_pads(local[:, 0], local[:, 1], local[:, 2], np.broadcast_to(widths, local[:, 0].shape))
+
+    def local_bounds(self, y_shift: float = 0.0, z_back: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """TCP-frame box (lo, hi), float32, holding every hand box and the closing region at any opening
+        ≤ ``PANDA_MAX_WIDTH``, widened by ``y_shift`` m along ±y (a re-centring of the jaw) and by ``z_back``
+        m towards −z (a retreat of the TCP along its approach), plus 0.1 mm."""
+        half_w = 0.5 * PANDA_MAX_WIDTH
+        x = max(b.half_x for b in self.boxes)
+        y = max(max(abs(b.y_lo), abs(b.y_hi)) + (half_w if b.finger else 0.0) for b in self.boxes)
+        z_lo = min(min(b.z_lo for b in self.boxes), PAD_Z_MIN)
+        z_hi = max(max(b.z_hi for b in self.boxes), PAD_Z_MAX)
+        lo = np.array([-x, -(y + y_shift), z_lo - z_back], dtype=np.float32) - 1e-4
+        hi = np.array([x, y + y_shift, z_hi], dtype=np.float32) + 1e-4
+        return lo, hi
 
     def min_world_z(self, positions: np.ndarray, rotations: np.ndarray, widths: np.ndarray) -> np.ndarray:
         """(K,) lowest world z reached by any hand box for grasps (K,3) positions, (K,3,3) rotations."""
@@ -169,6 +182,12 @@ class PandaHandModel:
             local = (points - positions[k]) @ rotations[k]
             out[k] = int(self.collision_mask(local, widths[k]).sum())
         return out
+
+
+def between_pads(x: np.ndarray, y: np.ndarray, z: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """Which TCP-frame points (coordinate arrays, any matching shape) lie between the finger pads of a
+    grasp opened to ``widths`` (broadcast against them)."""
+    return (np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * widths) & (z >= PAD_Z_MIN) & (z <= PAD_Z_MAX)
 
 
 def local_planes(points_t: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:

@@ -91,6 +91,14 @@ class GraspSet:
         quats = matrix_to_quat_wxyz(rotations) if len(rotations) else np.zeros((0, 4))
         return cls(positions, quats, widths, scores, object_ids)
 
+    @classmethod
+    def concat(cls, parts: list[GraspSet]) -> GraspSet:
+        """The grasps of ``parts`` in order, as one set."""
+        if not parts:
+            return cls.empty()
+        return cls(*(np.concatenate([getattr(p, f) for p in parts])
+                     for f in ("positions", "quats_wxyz", "widths", "scores", "object_ids")))
+
     def __len__(self) -> int:
         return len(self.positions)
 

@@ -269,12 +269,4 @@ class DiffusionProposer:
         """TCP-frame box (lo, hi), float32, holding every hand box and the pads' sweep for any opening
         ≤ ``PANDA_MAX_WIDTH``, before the width re-centring (|shift| ≤ ``PANDA_MAX_WIDTH``/2 along y) and
         the depth retreat (a retreat d tests the points at local z + d); padding included."""
-        half_w = 0.5 * PANDA_MAX_WIDTH
-        x = max(b.half_x for b in self.hand.boxes)
-        y = max(max(abs(b.y_lo), abs(b.y_hi)) + (half_w if b.finger else 0.0) for b in self.hand.boxes)
-        z_lo = min(min(b.z_lo for b in self.hand.boxes), PAD_Z_MIN)
-        z_hi = max(max(b.z_hi for b in self.hand.boxes), PAD_Z_MAX)
-        d = max(self.retreats)
-        lo = np.array([-x, -(y + half_w), z_lo - d], dtype=np.float32) - 1e-4
-        hi = np.array([x, y + half_w, z_hi], dtype=np.float32) + 1e-4
-        return lo, hi
+        return self.hand.local_bounds(y_shift=0.5 * PANDA_MAX_WIDTH, z_back=max(self.retreats))

@@ -54,16 +54,11 @@ from grasp_models.diffusion.data_gen import (
     summarise,
     write_scenes,
 )
+from graspenvs.cases import OBJECTS_PER_SCENE
 from graspenvs.grasp_set import GraspSet
 
 SOURCES = ("diffusion", "antipodal", "near", "far", "random", "refined")
-SPLIT_OBJECTS = {"seen": 15, "unseen": 10}
 DIFFUSION_K = 128  # the composed diffusion proposer re-ranks this many raw samples (grasp_models/refined.py)
-
-
-def _concat(parts: list[GraspSet]) -> GraspSet:
-    return GraspSet(*(np.concatenate([getattr(p, f) for p in parts])
-                      for f in ("positions", "quats_wxyz", "widths", "scores", "object_ids")))
 
 
 def _draw(g: GraspSet, n: int, rng: np.random.Generator) -> GraspSet:
@@ -83,7 +78,7 @@ def generate_scene(env, diffusion, antipodal, constraints, seed: int, num_diffus
     cloud = constraints.cloud(pts)
     dif = _draw(diffusion.propose(pts, segmentation=seg, rng=rng, colors=rgb), num_diffusion, rng)
     ant = _draw(antipodal.propose(pts, segmentation=seg, rng=rng), num_antipodal, rng)
-    parents = _concat([dif, ant])
+    parents = GraspSet.concat([dif, ant])
     parts, src = [dif, ant], [np.zeros(len(dif), np.int8), np.ones(len(ant), np.int8)]
     if len(parents):
         cand = perturb(parents[rng.integers(0, len(parents), 4 * num_near)], rng, pos_sigma=0.004,
@@ -100,7 +95,7 @@ def generate_scene(env, diffusion, antipodal, constraints, seed: int, num_diffus
         ref = _draw(refined.propose(pts, segmentation=seg, rng=rng, colors=rgb), num_refined, rng)
         parts.append(ref)
         src.append(np.full(len(ref), 5, np.int8))
-    grasps = _concat(parts)
+    grasps = GraspSet.concat(parts)
     source = np.concatenate(src)
     base_score = np.where((source <= 1) | (source == 5), grasps.scores, np.nan)
     lifted, code = label_grasps(base, state, grasps)
@@ -128,7 +123,7 @@ def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
 
     split = kw.pop("split")
     ref_ckpt = kw.pop("refined_from")
-    env = gym.make("graspenvs/ClutterPick-v0", split=split, num_objects=SPLIT_OBJECTS[split])
+    env = gym.make("graspenvs/ClutterPick-v0", split=split, num_objects=OBJECTS_PER_SCENE["pick", split])
     diffusion = DiffusionProposer(num_grasps=DIFFUSION_K)
     antipodal = AntipodalProposer(num_grasps=64)
     constraints = GraspConstraints()
@@ -146,7 +141,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default="data/evaluator/train", help="output folder (git-ignored)")
     ap.add_argument("--scenes", type=int, default=480)
     ap.add_argument("--seed", type=int, default=50_000, help="scene i uses env seed SEED + i")
-    ap.add_argument("--split", default="seen", choices=sorted(SPLIT_OBJECTS))
+    ap.add_argument("--split", default="seen", choices=["seen", "unseen"])
     ap.add_argument("--workers", type=int, default=2, help="processes (one simulator each)")
     for name, default in (("diffusion", 24), ("antipodal", 12), ("near", 20), ("far", 4), ("random", 4),
                           ("refined", 0)):

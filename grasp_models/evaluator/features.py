@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, local_planes
+from grasp_models.panda_hand import between_pads, local_planes
 from graspenvs.grasp_set import PANDA_MAX_WIDTH
 
 CROP_LOW = np.array([-0.05, -0.065, -0.07], np.float32)   # m, TCP frame
@@ -73,7 +73,7 @@ def grasp_crops(cloud: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
             inside = ((lx >= CROP_LOW[0]) & (lx <= CROP_HIGH[0]) & (ly >= CROP_LOW[1]) & (ly <= CROP_HIGH[1])
                       & (lz >= CROP_LOW[2]) & (lz <= CROP_HIGH[2]))
             half = 0.5 * w[sl, None]
-            between = inside & (np.abs(lx) <= PAD_HALF_X) & (np.abs(ly) < half) & (lz >= PAD_Z_MIN) & (lz <= PAD_Z_MAX)
+            between = inside & between_pads(lx, ly, lz, w[sl, None])
             support[sl] = between.sum(1)
             rank = np.cumsum(inside, axis=1)
             ci, pi = np.nonzero(inside & (rank <= m))
