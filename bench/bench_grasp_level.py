@@ -10,6 +10,10 @@ observation and rng seed; its top-``--top`` proposals are each executed from the
 * collision-free (physics): share of the executed top-10 not aborted by a hand collision; also the share
   not unreachable by IK;
 * collision-free (cloud): share of the top-10 with no cloud point inside the Panda hand boxes (no padding);
+* per-object top-1 (``--per-object``, default on): for every object in the scene, the best-scored proposal
+  on it (``object_ids``) is executed too; the share of the scene's objects lifted that way — what a
+  language-conditioned policy needs, since the instruction, not the proposer, picks the object (objects
+  without any proposal count as failures);
 * diversity/coverage: objects touched by the K proposals / objects in the scene, distinct objects in the
   top-10, mean pairwise TCP distance (cm) and approach-axis angle (deg) within the top-10;
 * proposals returned, and propose wall time.
@@ -42,7 +46,7 @@ def _pairwise_mean(x: np.ndarray, angle: bool = False) -> float:
 
 
 def _worker(job: tuple) -> list[dict]:
-    wid, split, seeds, proposers, top = job
+    wid, split, seeds, proposers, top, per_object = job
     import torch
 
     torch.set_num_threads(1)
@@ -74,7 +78,15 @@ def _worker(job: tuple) -> list[dict]:
             ok = lifted >= 0
             above = pts[pts[:, 2] >= TABLE_Z + TABLE_EPS]
             free = hand.count_collisions(above, t.positions, t.rotations, t.widths) == 0 if len(t) else np.zeros(0)
+            obj_ok = np.nan
+            if per_object:
+                objects = sorted(set(seg[seg >= 0].tolist()))
+                first = [np.flatnonzero(g.object_ids == o) for o in objects]
+                chosen = np.asarray([f[0] for f in first if len(f)], dtype=np.int64)
+                got = label_grasps(base, state, g[chosen])[0] if len(chosen) else np.zeros(0, np.int64)
+                obj_ok = float(np.sum(got == g.object_ids[chosen])) / max(len(objects), 1)
             rows.append({
+                "object_top1": obj_ok,
                 "split": split, "seed": int(seed), "proposer": name, "proposals": len(g), "propose_s": dt,
                 "top1": float(ok[0]) if len(t) else 0.0, "top10": float(ok.mean()) if len(t) else 0.0,
                 "top10_any": float(ok.any()), "executed": len(t),
@@ -105,6 +117,8 @@ def main() -> None:
                     help='extra proposers shown as NAME: registry name KIND with JSON keyword arguments, e.g. '
                          'filter=\'diffusion:{"evaluator": null, "refine": false}\' '
                          'eval=\'diffusion:{"refine": false}\' ga5=\'diffusion:{"refiner": {"generations": 5}}\'')
+    ap.add_argument("--no-per-object", dest="per_object", action="store_false",
+                    help="skip the per-object top-1 executions")
     ap.add_argument("--out", default=None, help="write the per-scene rows as JSON here")
     args = ap.parse_args()
     proposers: dict[str, tuple[str, dict]] = {name: (name, {}) for name in args.proposers}
@@ -113,14 +127,14 @@ def main() -> None:
         kind, kw = rest.split(":", 1)
         proposers[name] = (kind, json.loads(kw))
     seeds = [args.seed + i for i in range(args.scenes)]
-    jobs = [(w, split, seeds[w:: args.workers], proposers, args.top) for split in args.splits
+    jobs = [(w, split, seeds[w:: args.workers], proposers, args.top, args.per_object) for split in args.splits
             for w in range(args.workers)]
     t0 = time.perf_counter()
     with mp.get_context("forkserver").Pool(args.workers) as pool:
         rows = [r for part in pool.map(_worker, jobs) for r in part]
     print(f"\n{args.scenes} held-out scenes per split, top-{args.top} executed in physics, "
           f"{time.perf_counter() - t0:.0f} s")
-    keys = ["top1", "top10", "top10_any", "no_collision", "reachable", "cloud_free", "coverage",
+    keys = ["top1", "top10", "top10_any", "object_top1", "no_collision", "reachable", "cloud_free", "coverage",
             "objects_top10", "spread_cm", "spread_deg", "proposals", "propose_s"]
     print(f"{'split':7s} {'proposer':24s} " + " ".join(f"{k:>12s}" for k in keys))
     for split in args.splits:

@@ -37,6 +37,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
+from grasp_models.grasp_ops import grasp_nms
 from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel
 from grasp_models.pointcloud import (
     cluster_points,
@@ -239,7 +240,7 @@ class AntipodalProposer:
         pos, rot, width, score, group = cand
 
         # 6. NMS with per-object spread.
-        keep = self._nms(pos, rot, score, group)
+        keep = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, np.cos(self.nms_angle), group)
         pos, rot, width, score = pos[keep], rot[keep], width[keep], score[keep]
         if L is not None:
             obj_ids = self._majority_ids(P[is_obj], L[is_obj], pos, rot, width)
@@ -438,46 +439,6 @@ class AntipodalProposer:
             return None
         return (np.concatenate(res_pos), np.concatenate(res_rot), np.concatenate(res_w),
                 np.clip(np.concatenate(res_s), 0.0, 1.0), np.concatenate(res_g))
-
-    def _nms(self, pos, rot, score, group) -> np.ndarray:
-        """Greedy NMS in score order; first pass caps grasps per group so objects share the K slots."""
-        order = np.argsort(-score, kind="stable")
-        k = self.num_grasps
-        n_groups = len(np.unique(group))
-        quota = int(np.ceil(k / max(n_groups, 1)))
-        cos_ang = np.cos(self.nms_angle)
-        kept: list[int] = []
-        kept_pos = np.zeros((k, 3))
-        kept_a = np.zeros((k, 3))
-        kept_c = np.zeros((k, 3))
-        taken = np.zeros(len(order), dtype=bool)
-        for pass_quota in (quota, k):
-            counts: dict[int, int] = {}
-            for gid in group[kept]:
-                counts[int(gid)] = counts.get(int(gid), 0) + 1
-            for j, i in enumerate(order):
-                if len(kept) >= k:
-                    break
-                if taken[j]:
-                    continue
-                gid = int(group[i])
-                if counts.get(gid, 0) >= pass_quota:
-                    continue
-                m = len(kept)
-                if m:
-                    close = np.sum((kept_pos[:m] - pos[i]) ** 2, axis=1) < self.nms_distance ** 2
-                    if close.any():
-                        same = (close & (kept_a[:m] @ rot[i, :, 2] >= cos_ang)
-                                & (np.abs(kept_c[:m] @ rot[i, :, 1]) >= cos_ang))
-                        if same.any():
-                            taken[j] = True
-                            continue
-                taken[j] = True
-                kept_pos[m], kept_a[m], kept_c[m] = pos[i], rot[i, :, 2], rot[i, :, 1]
-                kept.append(int(i))
-                counts[gid] = counts.get(gid, 0) + 1
-        kept_arr = np.asarray(kept, dtype=np.int64)
-        return kept_arr[np.argsort(-score[kept_arr], kind="stable")]
 
     @staticmethod
     def _majority_ids(obj_pts, obj_lab, pos, rot, width) -> np.ndarray:

@@ -11,26 +11,49 @@ from grasp_models.panda_hand import between_pads, local_planes
 
 
 def grasp_nms(pos: np.ndarray, rot: np.ndarray, score: np.ndarray, k: int, distance: float,
-              cos_angle: float) -> np.ndarray:
+              cos_angle: float, groups: np.ndarray | None = None) -> np.ndarray:
     """Indices of at most ``k`` grasps in descending ``score``, greedily skipping duplicates.
 
     A duplicate of a kept grasp lies within ``distance`` metres of it with the approach axes and the
     (sign-symmetric) closing axes both within the angle whose cosine is ``cos_angle``.
+
+    ``groups`` (optional (n,) int, e.g. object ids): a first pass keeps at most ⌈k / #groups⌉ grasps per
+    group, so every object gets a share of the K slots before the best-scored ones fill the rest — an
+    instruction may name any object, and a top-K that spends its slots on the two easiest objects leaves
+    the target without a single proposal. The result is sorted by score either way.
     """
-    order = np.argsort(-np.asarray(score), kind="stable")
+    score = np.asarray(score)
+    order = np.argsort(-score, kind="stable")
+    n_groups = 1 if groups is None else max(len(np.unique(groups)), 1)
+    quotas = (k,) if groups is None else (int(np.ceil(k / n_groups)), k)
     kept: list[int] = []
-    for i in order:
-        if len(kept) >= k:
-            break
-        if kept:
-            j = np.asarray(kept)
-            close = np.sum((pos[j] - pos[i]) ** 2, axis=1) < distance ** 2
-            same = close & (rot[j, :, 2] @ rot[i, :, 2] >= cos_angle) \
-                & (np.abs(rot[j, :, 1] @ rot[i, :, 1]) >= cos_angle)
-            if same.any():
+    kept_pos, kept_a, kept_c = np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, 3))
+    taken = np.zeros(len(order), dtype=bool)
+    for quota in quotas:
+        counts: dict[int, int] = {}
+        if groups is not None:
+            for gid in groups[kept]:
+                counts[int(gid)] = counts.get(int(gid), 0) + 1
+        for j, i in enumerate(order):
+            if len(kept) >= k:
+                break
+            if taken[j]:
                 continue
-        kept.append(int(i))
-    return np.asarray(kept, dtype=np.int64)
+            gid = 0 if groups is None else int(groups[i])
+            if counts.get(gid, 0) >= quota:
+                continue
+            m = len(kept)
+            taken[j] = True
+            if m:
+                close = np.sum((kept_pos[:m] - pos[i]) ** 2, axis=1) < distance ** 2
+                if close.any() and (close & (kept_a[:m] @ rot[i, :, 2] >= cos_angle)
+                                    & (np.abs(kept_c[:m] @ rot[i, :, 1]) >= cos_angle)).any():
+                    continue
+            kept_pos[m], kept_a[m], kept_c[m] = pos[i], rot[i, :, 2], rot[i, :, 1]
+            kept.append(int(i))
+            counts[gid] = counts.get(gid, 0) + 1
+    out = np.asarray(kept, dtype=np.int64)
+    return out[np.argsort(-score[out], kind="stable")]
 
 
 def majority_object_ids(pts: np.ndarray, seg: np.ndarray | None, pos: np.ndarray, rot: np.ndarray,

@@ -6,7 +6,10 @@ refinement) with the GraspGen-style learned evaluator (trained on the generator'
 
 1. the base proposer's grasps (it is asked for ``candidates`` of them);
 2. :class:`~grasp_models.constraints.GraspConstraints` drops infeasible ones;
-3. each survivor is scored by the evaluator (P(lift and hold));
+3. each survivor is scored by the evaluator (P(lift and hold)); with a segmentation, every object whose
+   best grasp scores below ``resample_below`` (or that has none) is sampled again — the base is asked
+   for grasps anchored on those objects only (a base whose ``propose`` takes ``anchor_objects``, i.e.
+   the diffusion model) — and the new feasible grasps are scored and added (evaluator-guided resampling);
 4. :class:`GeneticRefiner` evolves the ``population`` best for ``generations`` generations over small
    pose + width perturbations, maximising the evaluator score under the constraints;
 5. greedy NMS on the evaluator score, top ``num_grasps``; ``scores`` are the evaluator's probabilities.
@@ -32,12 +35,17 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
 * **A child must be fitter by ``min_gain``** to replace its parent: the evaluator's score of one pose
   varies by a few hundredths with the crop's point subset, and without a margin the GA would climb
   that noise (the winner's curse).
+* **Resampling where the evaluator is unhappy, not everywhere.** Sampling 3× more everywhere raised
+  the share of objects whose best proposal lifts it (per-object top-1, 10 unseen scenes) from 54 % to
+  67 %, for 3× the model's time; the evaluator's score says which objects need it (a best score
+  < 0.3 lifted 0 of 15 objects, ≥ 0.9 lifted 93 %), so only those are sampled again.
 * **One crop order per call.** All evaluator calls of one ``propose`` use the same random order of
   the cloud, so a child and its parent are judged on the same points (less winner's-curse noise).
 """
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,6 +54,7 @@ import torch
 from scipy.spatial.transform import Rotation, Slerp
 
 from grasp_models.constraints import CONSTRAINT_NAMES, GraspConstraints
+from grasp_models.diffusion.points import TABLE_EPS, TABLE_Z
 from grasp_models.grasp_ops import grasp_nms, majority_object_ids
 from grasp_models.pointcloud import validate_points
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
@@ -64,6 +73,10 @@ class GeneticRefiner:
         mutation_pos_sigma: m, Gaussian TCP shift per mutation.
         mutation_rot_sigma_deg: rotation about a uniformly random axis, angle ~ N(0, this).
         mutation_width_sigma: m, Gaussian change of the opening.
+        mutation_depth_sigma: m, Gaussian shift along the child's own approach axis (+ = deeper), on top
+            of the isotropic shift: the commonest fault of sampled grasps on low, flat objects is a TCP a
+            centimetre too high (the pads then hold the top edge only and the object slips out or the jaw
+            closes on nothing), and an isotropic 3 mm step rarely walks that far.
         max_shift, max_turn_deg: bound of a lineage's drift from its original sample.
         mate_distance: m, parents farther apart are not recombined.
         min_gain: fitness margin a child needs to replace its parent.
@@ -75,6 +88,7 @@ class GeneticRefiner:
     mutation_pos_sigma: float = 0.003
     mutation_rot_sigma_deg: float = 5.0
     mutation_width_sigma: float = 0.003
+    mutation_depth_sigma: float = 0.006
     max_shift: float = 0.015
     max_turn_deg: float = 20.0
     mate_distance: float = 0.03
@@ -132,6 +146,7 @@ class GeneticRefiner:
             axis /= np.linalg.norm(axis, axis=1, keepdims=True)
             ang = np.deg2rad(rng.normal(0.0, self.mutation_rot_sigma_deg, k))
             cr = Rotation.from_rotvec(axis * ang[:, None]).as_matrix() @ cr
+            cp = cp + rng.normal(0.0, self.mutation_depth_sigma, k)[:, None] * cr[:, :, 2]
             cw = np.clip(cw + rng.normal(0.0, self.mutation_width_sigma, k), constraints.min_width, PANDA_MAX_WIDTH)
             # Crowding: each child competes with the closer of its two parents (children i and len(a)+i
             # come from the pair (a[i], b[i])).
@@ -184,12 +199,20 @@ class EvaluatedProposer:
         refiner: a :class:`GeneticRefiner` (needs an evaluator) or None.
         num_grasps: K, the most grasps returned.
         nms_distance, nms_angle_deg: duplicate suppression on the final ranking.
+        resample_below: evaluator score under which an object's grasps count as poor and the base is
+            asked again for grasps on it (step 3); None: no resampling. Needs a segmentation, an
+            evaluator and a base whose ``propose`` takes ``anchor_objects``.
+        min_object_points: cloud points an object needs to count for resampling.
+        balance_objects: with a segmentation, the final NMS first gives each object ⌈K / #objects⌉ of the
+            K slots (:func:`~grasp_models.grasp_ops.grasp_nms`), so an instructed object with
+            lower-scored grasps still gets proposals; False: plain NMS by score.
         seed: seed of the default rng; threads: torch intra-op threads while scoring (None: leave).
     """
 
     def __init__(self, base, evaluator="default", constraints: GraspConstraints | None = None,
                  refiner: GeneticRefiner | None = None, num_grasps: int = 64, nms_distance: float = 0.01,
-                 nms_angle_deg: float = 20.0, seed: int = 0, threads: int | None = 1) -> None:
+                 nms_angle_deg: float = 20.0, resample_below: float | None = None, min_object_points: int = 30,
+                 balance_objects: bool = True, seed: int = 0, threads: int | None = 1) -> None:
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
         if isinstance(evaluator, (str, Path)):
@@ -203,6 +226,10 @@ class EvaluatedProposer:
         self.num_grasps = int(num_grasps)
         self.nms_distance, self.nms_cos = float(nms_distance), float(np.cos(np.deg2rad(nms_angle_deg)))
         self.seed, self.threads = int(seed), threads
+        self.balance_objects = bool(balance_objects)
+        self.resample_below = None if resample_below is None else float(resample_below)
+        self.min_object_points = int(min_object_points)
+        self._can_focus = "anchor_objects" in inspect.signature(base.propose).parameters
         self.last_stats: dict[str, int] = {}
 
     def propose(self, points: np.ndarray, normals: np.ndarray | None = None,
@@ -214,13 +241,20 @@ class EvaluatedProposer:
         """
         pts = validate_points(points)
         rng = np.random.default_rng(self.seed) if rng is None else rng
-        g = self.base.propose(pts, normals=normals, segmentation=segmentation, rng=rng, colors=colors)
+        seg = None if segmentation is None else np.asarray(segmentation)
         cloud = self.constraints.cloud(pts)
-        ok = self.constraints.check(cloud, g.positions, g.rotations, g.widths).passed
-        pos, rot, width, score = (g.positions[ok].copy(), g.rotations[ok].copy(), g.widths[ok].astype(np.float64),
-                                  g.scores[ok].astype(np.float64))
-        self.last_stats = {"base": len(g), "feasible": int(ok.sum())}
-        if self.evaluator is not None and len(pos):
+
+        def feasible(g: GraspSet) -> tuple[np.ndarray, ...]:
+            ok = self.constraints.check(cloud, g.positions, g.rotations, g.widths).passed
+            return (g.positions[ok].copy(), g.rotations[ok].copy(), g.widths[ok].astype(np.float64),
+                    g.scores[ok].astype(np.float64))
+
+        g = self.base.propose(pts, normals=normals, segmentation=seg, rng=rng, colors=colors)
+        pos, rot, width, score = feasible(g)
+        self.last_stats = {"base": len(g), "feasible": len(pos)}
+        resample = (self.resample_below is not None and self._can_focus and seg is not None
+                    and self.evaluator is not None)
+        if self.evaluator is not None and (len(pos) or resample):
             crop_seed = int(rng.integers(0, 2**63))
             extra = self.evaluator.cloud_features(cloud)
             prev = torch.get_num_threads()
@@ -230,9 +264,24 @@ class EvaluatedProposer:
                 def fitness(p, r, w):
                     return self.evaluator.score(cloud, p, r, w, np.random.default_rng(crop_seed), extra)
 
-                score = fitness(pos, rot, width)
-                if self.refiner is not None:
-                    top = np.argsort(-score, kind="stable")[: self.refiner.population]
+                score = fitness(pos, rot, width) if len(pos) else np.zeros(0)
+                if resample:
+                    weak = self._weak_objects(pts, seg, pos, rot, width, score)
+                    self.last_stats["resampled_objects"] = len(weak)
+                    if len(weak):
+                        g2 = self.base.propose(pts, normals=normals, segmentation=seg, rng=rng, colors=colors,
+                                               anchor_objects=weak)
+                        p2, r2, w2, _ = feasible(g2)
+                        self.last_stats["resampled_feasible"] = len(p2)
+                        if len(p2):
+                            pos, rot = np.concatenate([pos, p2]), np.concatenate([rot, r2])
+                            width, score = np.concatenate([width, w2]), np.concatenate([score, fitness(p2, r2, w2)])
+                if self.refiner is not None and len(pos):
+                    # The population: the best-scored grasps, spread over the objects like the final NMS
+                    # (distance 0: nothing is a duplicate here), so weak objects' grasps get refined too.
+                    groups = (majority_object_ids(pts, seg, pos, rot, width)
+                              if self.balance_objects and seg is not None else None)
+                    top = grasp_nms(pos, rot, score, self.refiner.population, 0.0, 1.0, groups)
                     rest = np.setdiff1d(np.arange(len(pos)), top)
                     p2, r2, w2, s2, ga = self.refiner.refine(fitness, self.constraints, cloud, pos[top], rot[top],
                                                          width[top], score[top], rng)
@@ -242,8 +291,19 @@ class EvaluatedProposer:
             finally:
                 if self.threads is not None:
                     torch.set_num_threads(prev)
-        sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos)
-        pos, rot, width, score = pos[sel], rot[sel], width[sel], score[sel]
+        ids = majority_object_ids(pts, seg, pos, rot, width)
+        sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos,
+                        ids if self.balance_objects and seg is not None else None)
         self.last_stats["returned"] = len(sel)
-        ids = majority_object_ids(pts, None if segmentation is None else np.asarray(segmentation), pos, rot, width)
-        return GraspSet.from_matrices(pos, rot, width, score, ids)
+        return GraspSet.from_matrices(pos[sel], rot[sel], width[sel], score[sel], ids[sel])
+
+    def _weak_objects(self, pts: np.ndarray, seg: np.ndarray, pos: np.ndarray, rot: np.ndarray,
+                      width: np.ndarray, score: np.ndarray) -> np.ndarray:
+        """Ids of the objects (≥ ``min_object_points`` points above the table) whose best scored grasp is
+        below ``resample_below``, or that have none."""
+        above = pts[:, 2] >= TABLE_Z + TABLE_EPS
+        ids, counts = np.unique(seg[above & (seg >= 0)], return_counts=True)
+        objects = ids[counts >= self.min_object_points]
+        on = majority_object_ids(pts, seg, pos, rot, width)
+        best = np.array([score[on == o].max() if np.any(on == o) else -np.inf for o in objects])
+        return objects[best < self.resample_below]

@@ -5,7 +5,10 @@
 
 1. sample the model input (768 object + 256 table points, :func:`.points.sample_model_points`) with ``rng``;
 2. encode (frozen h_fixed), DDIM-sample h_diffused (5 steps), predict per-point graspability;
-3. draw ``num_anchors`` anchors among the object points with probability ∝ graspability² (``rng``);
+3. draw ``num_anchors`` anchors among the object points with probability ∝ graspability² (``rng``) —
+   with a segmentation, normalised per object so every object gets about the same share of anchors
+   (``balance_objects``; the model's graspability otherwise piles the anchors onto the two or three
+   easiest objects, and an instructed object with a harder shape gets none);
 4. DDIM-sample ``samples_per_anchor`` local latents per anchor (5 steps), shift them by the harmonic
    field, decode a grasp + quality each;
 5. keep grasps inside the action box, with the hand above the table, no cloud point inside the
@@ -13,8 +16,9 @@
    between the pads — each grasp is first re-centred on the points between its pads with its opening
    set to their extent + 1 cm (width refinement), and a colliding grasp may be moved back along its
    approach by up to 2 cm (depth refinement);
-6. re-score each kept grasp with the model's quality head on its re-encoded latent; greedy NMS; the top
-   ``num_grasps`` by that predicted quality.
+6. re-score each kept grasp with the model's quality head on its re-encoded latent; greedy NMS (with a
+   segmentation and ``balance_objects``, a first pass gives each object ⌈K / #objects⌉ slots,
+   :func:`~grasp_models.grasp_ops.grasp_nms`); the top ``num_grasps`` by that predicted quality.
 
 All randomness flows from ``rng`` (one seed for torch is drawn from it), so the same inputs and rng
 give the same GraspSet, and different rngs give different sets.
@@ -73,6 +77,10 @@ class DiffusionProposer:
             extent + ``width_margin`` (metres) before the collision test.
         rescore: score each kept grasp by re-encoding it and running the quality head on it
             (:meth:`DiffusionGraspModel.grasp_quality`); False keeps the quality decoded with the sample.
+        anchors_per_focus_object: anchors per object when ``propose`` gets ``anchor_objects`` (at most
+            ``num_anchors`` in all).
+        balance_objects: with a segmentation, spread anchors and NMS slots evenly over the objects
+            (steps 3 and 6); False: anchors ∝ graspability² over the whole scene, plain NMS.
         seed: seed of the default rng (used when ``propose`` gets none).
         threads: torch intra-op threads while proposing (None leaves torch's setting alone); 1 by
             default: rollouts run one simulator per worker process, and more threads oversubscribe the cores.
@@ -84,7 +92,9 @@ class DiffusionProposer:
                  voxel_size: float = 0.004, collision_padding: float = 0.003, min_points_in_grasp: int = DEFAULT_MIN_POINTS,
                  table_clearance: float = 0.002, nms_distance: float = 0.01, nms_angle_deg: float = 20.0,
                  retreats: tuple[float, ...] = (0.0, 0.01, 0.02), refine_width: bool = True,
-                 width_margin: float = 0.01, rescore: bool = True, seed: int = 0, threads: int | None = 1) -> None:
+                 width_margin: float = 0.01, rescore: bool = True, anchors_per_focus_object: int = 32,
+                 balance_objects: bool = True, seed: int = 0,
+                 threads: int | None = 1) -> None:
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
         self.model, self.meta = load_checkpoint(checkpoint)
@@ -106,6 +116,8 @@ class DiffusionProposer:
         self.retreats = tuple(sorted(float(r) for r in retreats))
         self.refine_width, self.width_margin = bool(refine_width), float(width_margin)
         self.rescore = bool(rescore)
+        self.balance_objects = bool(balance_objects)
+        self.anchors_per_focus_object = int(anchors_per_focus_object)
         if not self.retreats or self.retreats[0] < 0:
             raise ValueError(f"retreats must be non-negative metres, got {retreats}")
         self.seed = int(seed)
@@ -113,7 +125,7 @@ class DiffusionProposer:
 
     def propose(self, points: np.ndarray, normals: np.ndarray | None = None,
                 segmentation: np.ndarray | None = None, rng: np.random.Generator | None = None,
-                colors: np.ndarray | None = None) -> GraspSet:
+                colors: np.ndarray | None = None, anchor_objects: np.ndarray | None = None) -> GraspSet:
         """Up to ``num_grasps`` grasps for a world-frame cloud, sorted by predicted quality (descending).
 
         Args:
@@ -122,6 +134,10 @@ class DiffusionProposer:
             segmentation: optional (N,) int object ids (−1 = not an object); only used for ``object_ids``.
             rng: random generator; default ``np.random.default_rng(self.seed)``.
             colors: optional (N, 3) uint8 RGB per point (the colour condition c; mid-grey when None).
+            anchor_objects: optional segmentation ids: draw the anchors only on these objects' points
+                (needs ``segmentation``; the whole scene stays the model's input and the collision
+                cloud). :class:`~grasp_models.refined.EvaluatedProposer` uses it to sample again on the
+                objects whose grasps the evaluator rates poorly.
 
         Returns:
             A :class:`GraspSet` with scores = predicted lift-and-hold probability; ``object_ids`` = the
@@ -137,6 +153,8 @@ class DiffusionProposer:
             colors = np.asarray(colors)
             if colors.shape != (len(pts), 3):
                 raise ValueError(f"colors must have shape ({len(pts)}, 3), got {colors.shape}")
+        if anchor_objects is not None and segmentation is None:
+            raise ValueError("anchor_objects needs a segmentation")
         rng = np.random.default_rng(self.seed) if rng is None else rng
         cfg = self.model.config
         mp = sample_model_points(pts, colors, rng, cfg["num_object_points"], cfg["num_table_points"])
@@ -146,10 +164,22 @@ class DiffusionProposer:
         nbrs = torch.from_numpy(knn_graph(x[0, :, :3].numpy(), cfg["graph_k"]))[None]
         torch_seed = int(rng.integers(0, 2**62))
         m = cfg["inference"]["num_anchors"]
+        if anchor_objects is not None:
+            m = min(m, self.anchors_per_focus_object * len(np.unique(anchor_objects)))
+        balance = self.balance_objects and segmentation is not None
+        point_object = segmentation[mp.index] if segmentation is not None else None
+
+        if anchor_objects is not None and not np.isin(point_object[~mp.is_table], np.asarray(anchor_objects)).any():
+            return GraspSet.empty()
 
         def choose(graspability: np.ndarray, is_table: np.ndarray) -> np.ndarray:
             obj = np.flatnonzero(~is_table)
+            if anchor_objects is not None:
+                obj = obj[np.isin(point_object[obj], np.asarray(anchor_objects))]
             w = graspability[obj] ** 2 + 1e-9
+            if balance:  # equal probability mass per object, ∝ graspability² within it
+                _, inv = np.unique(point_object[obj], return_inverse=True)
+                w = w / np.bincount(inv, weights=w)[inv]
             return obj[rng.choice(len(obj), size=min(m, len(obj)), replace=False, p=w / w.sum())]
 
         prev = torch.get_num_threads()
@@ -173,10 +203,10 @@ class DiffusionProposer:
             anc = anchors[keep]
             vec = torch.from_numpy(encode_grasps(rot, pos, width, mp.xyz[anc]))
             score = self.model.grasp_quality(out["context"], torch.from_numpy(anc), vec).double().numpy()
-        sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos)
-        pos, rot, width, score = pos[sel], rot[sel], width[sel], score[sel]
         ids = majority_object_ids(pts, segmentation, pos, rot, width)
-        return GraspSet.from_matrices(pos, rot, width, score, ids)
+        sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos,
+                        ids if balance else None)
+        return GraspSet.from_matrices(pos[sel], rot[sel], width[sel], score[sel], ids[sel])
 
     # ------------------------------------------------------------------ filters
     def _filter(self, pts, pos, rot, width, score) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
