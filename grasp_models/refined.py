@@ -12,7 +12,9 @@ refinement) with the GraspGen-style learned evaluator (trained on the generator'
    the diffusion model) — and the new feasible grasps are scored and added (evaluator-guided resampling);
 4. :class:`GeneticRefiner` evolves the ``population`` best for ``generations`` generations over small
    pose + width perturbations, maximising the evaluator score under the constraints;
-5. greedy NMS on the evaluator score, top ``num_grasps``; ``scores`` are the evaluator's probabilities.
+5. grasps the evaluator gives less than ``min_score`` are dropped (the best ``min_keep`` always stay);
+6. greedy NMS on the evaluator score (object-balanced with a segmentation), top ``num_grasps``;
+   ``scores`` are the evaluator's probabilities.
 
 ``evaluator=None`` keeps the base proposer's own ranking after the filter (the "+ filter" ablation);
 ``refiner=None`` skips step 4 (the "+ evaluator" ablation).
@@ -39,6 +41,10 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
   the share of objects whose best proposal lifts it (per-object top-1, 10 unseen scenes) from 54 % to
   67 %, for 3× the model's time; the evaluator's score says which objects need it (a best score
   < 0.3 lifted 0 of 15 objects, ≥ 0.9 lifted 93 %), so only those are sampled again.
+* **A score floor.** Spreading the K slots over the objects also hands slots to grasps the evaluator
+  rates near zero (a best score < 0.3 lifted its object in 11–17 % of cases); a policy that does not
+  weigh the score (the `a2` policy, trained on analytic proposals) then picks them — with the floor
+  off, `a2` fell from 90 % to 73 % on the seen pick cases. Below ``min_score`` a grasp is not offered.
 * **One crop order per call.** All evaluator calls of one ``propose`` use the same random order of
   the cloud, so a child and its parent are judged on the same points (less winner's-curse noise).
 """
@@ -203,6 +209,8 @@ class EvaluatedProposer:
             asked again for grasps on it (step 3); None: no resampling. Needs a segmentation, an
             evaluator and a base whose ``propose`` takes ``anchor_objects``.
         min_object_points: cloud points an object needs to count for resampling.
+        min_score, min_keep: evaluator scores below ``min_score`` are dropped, but never the ``min_keep``
+            best grasps (step 5); ``min_score=None`` keeps all.
         balance_objects: with a segmentation, the final NMS first gives each object ⌈K / #objects⌉ of the
             K slots (:func:`~grasp_models.grasp_ops.grasp_nms`), so an instructed object with
             lower-scored grasps still gets proposals; False: plain NMS by score.
@@ -212,6 +220,7 @@ class EvaluatedProposer:
     def __init__(self, base, evaluator="default", constraints: GraspConstraints | None = None,
                  refiner: GeneticRefiner | None = None, num_grasps: int = 64, nms_distance: float = 0.01,
                  nms_angle_deg: float = 20.0, resample_below: float | None = None, min_object_points: int = 30,
+                 min_score: float | None = None, min_keep: int = 8,
                  balance_objects: bool = True, seed: int = 0, threads: int | None = 1) -> None:
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
@@ -229,6 +238,8 @@ class EvaluatedProposer:
         self.balance_objects = bool(balance_objects)
         self.resample_below = None if resample_below is None else float(resample_below)
         self.min_object_points = int(min_object_points)
+        self.min_score = None if min_score is None else float(min_score)
+        self.min_keep = int(min_keep)
         self._can_focus = "anchor_objects" in inspect.signature(base.propose).parameters
         self.last_stats: dict[str, int] = {}
 
@@ -291,6 +302,9 @@ class EvaluatedProposer:
             finally:
                 if self.threads is not None:
                     torch.set_num_threads(prev)
+        if self.min_score is not None and self.evaluator is not None and len(score) > self.min_keep:
+            keep = score >= min(self.min_score, np.sort(score)[-self.min_keep])
+            pos, rot, width, score = pos[keep], rot[keep], width[keep], score[keep]
         ids = majority_object_ids(pts, seg, pos, rot, width)
         sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos,
                         ids if self.balance_objects and seg is not None else None)

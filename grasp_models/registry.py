@@ -14,6 +14,7 @@ from typing import Any
 
 DEFAULT_CANDIDATES = 128  # raw samples the composed proposers ask their base for
 RESAMPLE_BELOW = {"diffusion-raw": 0.7}  # evaluator-guided resampling threshold per base (None: off)
+MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no grasp (best 8 always kept)
 
 
 def _antipodal(**kwargs: Any):
@@ -32,6 +33,7 @@ def _evaluated(base_name: str):
     def make(num_grasps: int = 64, *, candidates: int = DEFAULT_CANDIDATES, evaluator: Any = "default",
              refine: bool = True, refiner: dict | None = None, constraints: dict | None = None,
              base: dict | None = None, resample_below: float | None = RESAMPLE_BELOW.get(base_name),
+             min_score: float | None = MIN_SCORE,
              seed: int = 0, threads: int | None = 1, **nms: Any):
         from grasp_models.constraints import GraspConstraints
         from grasp_models.refined import EvaluatedProposer, GeneticRefiner
@@ -39,7 +41,7 @@ def _evaluated(base_name: str):
         b = PROPOSERS[base_name](num_grasps=max(int(candidates), int(num_grasps)), seed=seed, **(base or {}))
         return EvaluatedProposer(b, evaluator, GraspConstraints(**(constraints or {})),
                                  GeneticRefiner(**(refiner or {})) if refine else None, num_grasps=num_grasps,
-                                 resample_below=resample_below, seed=seed, threads=threads, **nms)
+                                 resample_below=resample_below, min_score=min_score, seed=seed, threads=threads, **nms)
 
     return make
 

@@ -211,3 +211,64 @@ def test_registry_names():
 
     assert isinstance(d, EvaluatedProposer) and isinstance(d.base, DiffusionProposer) and d.refiner is not None
     assert isinstance(make_proposer("diffusion-raw", num_grasps=8), DiffusionProposer)
+
+
+# ---------------------------------------------------------------- spreading proposals over the objects
+def test_grasp_nms_gives_every_group_its_share_first():
+    rng = np.random.default_rng(0)
+    pos = np.concatenate([np.arange(10)[:, None] * [0.05, 0, 0], 1.0 + rng.random((4, 3))])  # all far apart
+    rot = np.broadcast_to(np.eye(3), (14, 3, 3)).copy()
+    score = np.concatenate([np.linspace(1.0, 0.9, 10), [0.2, 0.1, 0.05, 0.01]])
+    groups = np.array([0] * 10 + [1, 1, 2, 2])
+    from grasp_models.grasp_ops import grasp_nms
+
+    plain = grasp_nms(pos, rot, score, 6, 0.01, 0.9)
+    np.testing.assert_array_equal(plain, np.arange(6))                     # best six, all of group 0
+    spread = grasp_nms(pos, rot, score, 6, 0.01, 0.9, groups)
+    assert sorted(groups[spread].tolist()) == [0, 0, 1, 1, 2, 2]           # quota ⌈6 / 3⌉ = 2 per group
+    assert np.all(np.diff(score[spread]) <= 0)                             # still sorted by score
+    few = grasp_nms(pos, rot, score, 12, 0.01, 0.9, groups)                # the rest filled by score
+    assert set(few.tolist()) == set(range(8)) | {10, 11, 12, 13}
+    dup = pos.copy()
+    dup[1] = dup[0] + 0.001                                                # a duplicate is still suppressed
+    assert 1 not in grasp_nms(dup, rot, score, 6, 0.01, 0.9, groups)
+
+
+def test_diffusion_anchors_on_requested_objects_and_spread(scene):
+    from grasp_models.diffusion.proposer import DiffusionProposer
+
+    pts, seg = scene["points"], scene["segmentation"].astype(np.int64)
+    small = np.array([5, 7])                                               # two of the fixture's smaller objects
+    prop = DiffusionProposer(num_grasps=64)
+    focused = prop.propose(pts, segmentation=seg, rng=np.random.default_rng(0), anchor_objects=small)
+    assert len(focused) >= 5 and np.mean(np.isin(focused.object_ids, small)) >= 0.8
+    with pytest.raises(ValueError, match="segmentation"):
+        prop.propose(pts, rng=np.random.default_rng(0), anchor_objects=small)
+    # Balanced: no object takes more than its share of K = 16 while others have grasps (seed 2 without
+    # balancing puts 13 of 16 on one object).
+    for balance, most in ((True, 5), (False, 13)):
+        g = DiffusionProposer(num_grasps=16, balance_objects=balance).propose(pts, segmentation=seg,
+                                                                              rng=np.random.default_rng(2))
+        assert len(g) == 16 and np.bincount(g.object_ids[g.object_ids >= 0]).max() == most
+
+
+def test_evaluator_guided_resampling_asks_again_for_weak_objects(scene):
+    from grasp_models.diffusion.proposer import DiffusionProposer
+
+    pts, seg = scene["points"], scene["segmentation"].astype(np.int64)
+    base = DiffusionProposer(num_grasps=64)
+    every = EvaluatedProposer(base, "default", num_grasps=32, resample_below=1.01)   # every object is "weak"
+    g = every.propose(pts, segmentation=seg, rng=np.random.default_rng(1))
+    above = pts[:, 2] >= 0.008  # TABLE_Z + TABLE_EPS
+    ids, counts = np.unique(seg[above & (seg >= 0)], return_counts=True)
+    assert every.last_stats["resampled_objects"] == int(np.sum(counts >= every.min_object_points))
+    assert every.last_stats["resampled_feasible"] > 0
+    cloud = every.constraints.cloud(pts)
+    assert every.constraints.check(cloud, g.positions, g.rotations, g.widths).passed.all()
+    off = EvaluatedProposer(base, "default", num_grasps=32)
+    off.propose(pts, segmentation=seg, rng=np.random.default_rng(1))
+    assert "resampled_objects" not in off.last_stats
+    # A base without ``anchor_objects`` (here: fixed grasps) is never asked again.
+    fixed = EvaluatedProposer(_FixedProposer(scene), "default", num_grasps=16, resample_below=1.01)
+    fixed.propose(pts, segmentation=seg, rng=np.random.default_rng(1))
+    assert "resampled_objects" not in fixed.last_stats
