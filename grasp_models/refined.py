@@ -43,8 +43,9 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
   < 0.3 lifted 0 of 15 objects, ≥ 0.9 lifted 93 %), so only those are sampled again.
 * **A score floor.** Spreading the K slots over the objects also hands slots to grasps the evaluator
   rates near zero (a best score < 0.3 lifted its object in 11–17 % of cases); a policy that does not
-  weigh the score (the `a2` policy, trained on analytic proposals) then picks them — with the floor
-  off, `a2` fell from 90 % to 73 % on the seen pick cases. Below ``min_score`` a grasp is not offered.
+  weigh the score (the `a2` policy, trained on analytic proposals) then picks them — on the seen pick
+  cases (3 runs) `a2` succeeded in 73 % without the floor and 90 % with it. Below ``min_score`` a grasp
+  is not offered.
 * **One crop order per call.** All evaluator calls of one ``propose`` use the same random order of
   the cloud, so a child and its parent are judged on the same points (less winner's-curse noise).
 """

@@ -210,6 +210,9 @@ def test_registry_names():
     from grasp_models.diffusion.proposer import DiffusionProposer
 
     assert isinstance(d, EvaluatedProposer) and isinstance(d.base, DiffusionProposer) and d.refiner is not None
+    assert d.resample_below == 0.7 and d.min_score == 0.3 and d._can_focus
+    a = make_proposer("antipodal+eval", num_grasps=8)
+    assert not a._can_focus and a.min_score == 0.3                       # the analytic base cannot be focused
     assert isinstance(make_proposer("diffusion-raw", num_grasps=8), DiffusionProposer)
 
 
@@ -272,3 +275,15 @@ def test_evaluator_guided_resampling_asks_again_for_weak_objects(scene):
     fixed = EvaluatedProposer(_FixedProposer(scene), "default", num_grasps=16, resample_below=1.01)
     fixed.propose(pts, segmentation=seg, rng=np.random.default_rng(1))
     assert "resampled_objects" not in fixed.last_stats
+
+
+def test_score_floor_drops_poor_grasps_but_keeps_the_best(scene):
+    pts = scene["points"]
+    full = EvaluatedProposer(_FixedProposer(scene), "default", num_grasps=64).propose(pts, rng=np.random.default_rng(0))
+    assert np.any(full.scores < 0.5)                                       # the fixture has poor grasps
+    floored = EvaluatedProposer(_FixedProposer(scene), "default", num_grasps=64, min_score=0.5,
+                                min_keep=3).propose(pts, rng=np.random.default_rng(0))
+    assert 3 <= len(floored) < len(full) and np.all(floored.scores >= 0.5)
+    strict = EvaluatedProposer(_FixedProposer(scene), "default", num_grasps=64, min_score=1.1,
+                               min_keep=3).propose(pts, rng=np.random.default_rng(0))
+    np.testing.assert_array_equal(strict.scores, full.scores[:3])          # nothing passes: the best 3 stay
