@@ -1,4 +1,4 @@
-"""Post-processing any proposer's samples: constraint filter → genetic refinement → evaluator ranking.
+"""Post-processing any proposer's samples: constraint filter → evaluator → resampling → genetic refinement.
 
 This is the DM-VLP-Grasp stage (diffusion sampling, a feasibility filter, then genetic-algorithm
 refinement) with the GraspGen-style learned evaluator (trained on the generator's own samples,
@@ -46,6 +46,10 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
   weigh the score (the `a2` policy, trained on analytic proposals) then picks them — on the seen pick
   cases (3 runs) `a2` succeeded in 73 % without the floor and 90 % with it. Below ``min_score`` a grasp
   is not offered.
+* **Every object gets a share.** The GA's population and the final NMS take at most ⌈n / #objects⌉
+  grasps per object first (:func:`~grasp_models.grasp_ops.grasp_nms` with the majority object ids):
+  the instruction, not the proposer, picks the object, and a ranking by score alone spends the K
+  slots on the two or three easiest objects.
 * **One crop order per call.** All evaluator calls of one ``propose`` use the same random order of
   the cloud, so a child and its parent are judged on the same points (less winner's-curse noise).
 """

@@ -2,10 +2,10 @@
 
 | name | what it proposes |
 |---|---|
-| ``diffusion`` | the diffusion model's samples (its K = ``candidates`` raw proposals) → constraint filter → genetic refinement → ranked by the grasp evaluator (:class:`~grasp_models.refined.EvaluatedProposer`) |
+| ``diffusion`` | the diffusion model's samples (its K = ``candidates`` raw proposals) → constraint filter → grasp evaluator → objects whose best grasp scores < ``RESAMPLE_BELOW`` sampled again → genetic refinement → score floor ``MIN_SCORE`` → object-balanced NMS (:class:`~grasp_models.refined.EvaluatedProposer`) |
 | ``diffusion-raw`` | the diffusion model alone, ranked by its own quality head (:class:`~grasp_models.diffusion.proposer.DiffusionProposer`) |
 | ``antipodal`` | the analytic antipodal sampler (:class:`~grasp_models.antipodal.AntipodalProposer`) |
-| ``antipodal+eval`` | the antipodal sampler's grasps through the same filter → refinement → evaluator |
+| ``antipodal+eval`` | the antipodal sampler's grasps through the same filter → evaluator → refinement → floor → NMS (no resampling: the sampler cannot be aimed at objects) |
 """
 
 from __future__ import annotations
@@ -66,7 +66,9 @@ def make_proposer(name: str, **kwargs: Any):
     ``num_grasps``, ``candidates`` (raw samples asked of the base), ``evaluator`` (checkpoint path,
     ``"default"`` = ``grasp_models/checkpoints/evaluator_v1.pt``, or None to keep the base ranking),
     ``refine`` (False: no genetic refinement), ``refiner`` / ``constraints`` / ``base`` (dicts of
-    :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments), ``seed``, ``threads``.
+    :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments), ``resample_below``
+    (None: no second sampling round), ``min_score`` (None: no floor), ``seed``, ``threads``; other
+    keywords go to :class:`EvaluatedProposer` (e.g. ``balance_objects``, ``nms_distance``).
     """
     if name not in PROPOSERS:
         raise ValueError(f"unknown proposer {name!r}; choose one of {sorted(PROPOSERS)}")
