@@ -263,7 +263,7 @@ def test_evaluator_guided_resampling_asks_again_for_weak_objects(scene):
     every = EvaluatedProposer(base, "default", num_grasps=32, resample_below=1.01)   # every object is "weak"
     g = every.propose(pts, segmentation=seg, rng=np.random.default_rng(1))
     above = pts[:, 2] >= 0.008  # TABLE_Z + TABLE_EPS
-    ids, counts = np.unique(seg[above & (seg >= 0)], return_counts=True)
+    _, counts = np.unique(seg[above & (seg >= 0)], return_counts=True)
     assert every.last_stats["resampled_objects"] == int(np.sum(counts >= every.min_object_points))
     assert every.last_stats["resampled_feasible"] > 0
     cloud = every.constraints.cloud(pts)
