@@ -2,7 +2,10 @@
 
 Times every policy on the same observations and proposals (pick scenes and a place scene): the
 A²-style alignment policy with 1 and 2 torch threads (point sampling, features, instruction
-embedding and the network: everything ``act`` does), and top_score / random / oracle for reference.
+encoding and the network: everything ``act`` does) with the instruction's text features cached
+(every decision after the first of an instruction) and uncached (the MiniLM encoding and the
+seen-sentence projection recomputed each call: a new instruction), and top_score / random / oracle
+for reference.
 Run: ``.venv/bin/python bench/bench_policy_inference.py [--repeats 50] [--scenes 3]``
 """
 
@@ -18,7 +21,9 @@ import numpy as np
 import graspenvs  # noqa: F401
 from grasp_models.registry import make_place_proposer, make_proposer
 from graspenvs.proposals import propose_for_phase, top_scored
+from graspenvs.text_embedding import _cached as embedding_cache
 from policies import make_policy
+from policies.alignment.grounding import SeenProjection, seen_projection
 from policies.alignment.policy import AlignmentPolicy
 from policies.place import PhasePolicy
 
@@ -39,15 +44,24 @@ def main() -> None:
             states.append((env_id.split("/")[1], obs, info, props))
         env.close()
     policies = {f"a2 ({t} thread{'s' if t > 1 else ''})": PhasePolicy(*[AlignmentPolicy(threads=t)] * 2) for t in (1, 2)}
+    policies["a2 uncached (1)"] = policies["a2 (1 thread)"]
     policies.update({name: make_policy(name, seed=0) for name in ("top_score", "random", "oracle")})
+    seen_projection()  # built once per process (timed separately below)
+    t0 = time.perf_counter()
+    SeenProjection()
+    print(f"seen-sentence projection built in {time.perf_counter() - t0:.2f} s (once per process)")
     print(f"{'policy':<18} {'scene':<20} {'K':>3} {'median ms':>10} {'p90 ms':>8}")
     for name, policy in policies.items():
+        uncached = name.startswith("a2 uncached")
         for env_name, obs, info, props in states:
             policy.reset(seed=0)
             policy.act(obs, props, info)  # warm-up
             times = []
             for _ in range(args.repeats):
                 policy.reset(seed=0)
+                if uncached:
+                    embedding_cache.cache_clear()
+                    SeenProjection.project.cache_clear()
                 t0 = time.perf_counter()
                 policy.act(obs, props, info)
                 times.append(1e3 * (time.perf_counter() - t0))

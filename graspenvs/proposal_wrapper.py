@@ -44,7 +44,7 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                       :func:`graspenvs.proposals.sample_scene_points`):
                                       x y z (m, world), r g b (0–1)
     point_mask       (M,) f32         1 for a real point
-    instruction      (256,) f32       :func:`graspenvs.text_embedding.embed_instruction` of
+    instruction      (384,) f32       :func:`graspenvs.text_embedding.embed_instruction` (MiniLM) of
                                       the clause for the current phase (pick-n-place: the
                                       pick clause, then the place clause;
                                       :func:`graspenvs.language.instruction_for_phase`)
@@ -96,7 +96,7 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "proposal_mask": spaces.Box(0.0, 1.0, (k,), np.float32),
             "points": spaces.Box(-FEATURE_LIMIT, FEATURE_LIMIT, (m, 6), np.float32),
             "point_mask": spaces.Box(0.0, 1.0, (m,), np.float32),
-            "instruction": spaces.Box(0.0, 1.0, (EMBEDDING_DIM,), np.float32),
+            "instruction": spaces.Box(-1.0, 1.0, (EMBEDDING_DIM,), np.float32),  # unit length
         })
         self.action_space = spaces.Discrete(k)
         self._rng = np.random.default_rng()

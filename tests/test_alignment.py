@@ -10,7 +10,7 @@ import torch
 from grasp_models.registry import make_place_proposer, make_proposer
 from graspenvs.proposals import propose_for_phase
 from policies import make_policy
-from policies.alignment.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
+from policies.alignment.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint, save_checkpoint
 from policies.alignment.data import generate_scene
 from policies.alignment.model import AlignmentNet, quat_wxyz_to_axes
 from policies.alignment.policy import AlignmentPolicy
@@ -69,13 +69,15 @@ def test_masked_candidates_never_win_and_padding_changes_nothing():
     props = torch.randn(1, 6, 13)
     props[..., 9] = 1
     pts = torch.rand(1, 32, 6)
-    emb = torch.rand(1, 256)
+    emb = torch.rand(1, 384)
+    colour = torch.rand(1, 32, 2)
     mask = torch.tensor([[1, 1, 1, 0, 0, 0]], dtype=torch.float32)
     with torch.no_grad():
-        full = net(props, mask, pts, torch.ones(1, 32), emb)
-        alone = net(props[:, :3], mask[:, :3], pts, torch.ones(1, 32), emb)
+        full = net(props, mask, pts, torch.ones(1, 32), emb, colour)
+        alone = net(props[:, :3], mask[:, :3], pts, torch.ones(1, 32), emb, colour)
         padded = net(props, mask, torch.cat([pts, torch.zeros(1, 8, 6)], 1),
-                     torch.cat([torch.ones(1, 32), torch.zeros(1, 8)], 1), emb)
+                     torch.cat([torch.ones(1, 32), torch.zeros(1, 8)], 1), emb,
+                     torch.cat([colour, torch.rand(1, 8, 2)], 1))
     assert torch.isinf(full[0, 3:]).all() and torch.isfinite(full[0, :3]).all()
     assert torch.allclose(full[:, :3], alone, atol=1e-5)
     assert torch.allclose(full[:, :3], padded[:, :3], atol=1e-5)
@@ -112,3 +114,9 @@ def test_bad_checkpoints_give_clear_errors(tmp_path):
     torch.save({"format": "something-else"}, other)
     with pytest.raises(ValueError, match="not a policy checkpoint"):
         AlignmentPolicy(other)
+    # a checkpoint trained on the earlier hashed text features is refused, naming both
+    net, cfg, meta = load_checkpoint()
+    old = tmp_path / "old_text.pt"
+    save_checkpoint(old, net, {k: v for k, v in cfg.items() if k != "text_features"}, meta)
+    with pytest.raises(ValueError, match="other text inputs.*hashed n-grams"):
+        AlignmentPolicy(old)

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from grasp_models.checkpoint_file import load_weights, read_checkpoint, write_checkpoint
+from policies.alignment.grounding import TEXT_FEATURES
 from policies.alignment.model import AlignmentNet
 
 FORMAT = "graspenvs-alignment-policy"
@@ -27,6 +28,9 @@ def load_checkpoint(path: str | Path | None = None) -> tuple[AlignmentNet, dict[
     path = Path(DEFAULT_CHECKPOINT if path is None else path)
     payload = read_checkpoint(path, FORMAT, VERSION, WHAT, REGENERATE_HINT)
     cfg = dict(payload["config"])
+    if cfg.get("text_features") != TEXT_FEATURES:
+        raise ValueError(f"{WHAT} {path} was trained on other text inputs ({cfg.get('text_features', 'hashed n-grams')!r}, "
+                         f"this code feeds {TEXT_FEATURES!r}); {REGENERATE_HINT}")
     try:
         net = AlignmentNet(int(cfg["dim"]), int(cfg["heads"]), int(cfg["neighbours"]))
     except (KeyError, TypeError, ValueError) as exc:

@@ -5,7 +5,10 @@ observes):
 
 * ``proposals`` (B, K, 13) in the :data:`graspenvs.proposals.PROPOSAL_FIELDS` layout, ``proposal_mask`` (B, K);
 * ``points`` (B, M, 6) xyz + rgb (0–1), ``point_mask`` (B, M);
-* ``instruction`` (B, 256) :func:`graspenvs.text_embedding.embed_instruction`.
+* ``instruction`` (B, 384): the instruction clause's MiniLM embedding projected onto the seen
+  sentences (:meth:`policies.alignment.grounding.SeenProjection.project`);
+* ``colour`` (B, M, 2): each point's match to the instruction's colour name
+  (:func:`policies.alignment.grounding.colour_features`; zeros without a colour word).
 
 Steps:
 
@@ -14,8 +17,10 @@ Steps:
    its linear map factored into per-point terms so no (M × 8)-row matrix product is needed), so a
    point's feature describes its local shape and colour, not just its own xyz and rgb.
 2. **Language weighting.** The instruction → MLP → t; each point's similarity to it,
-   s_i = ⟨W f_i, t⟩ / √d, is appended to the point feature (A² uses CLIP similarity here; ours is
-   learned from the behaviour-cloning data).
+   s_i = ⟨W f_i, t⟩ / √d, is appended to the point feature together with the point's colour match
+   (A² uses CLIP similarity here; ours is learned from the behaviour-cloning data, over a
+   pretrained sentence encoder, and the colour match comes from a colour-name table, so colour words
+   never seen in training still ground).
 3. **Cross-attention**, one layer, H heads: queries from the candidates (position, approach and
    closing axes, width, score standardised within the set, kind one-hot), keys / values from the
    points. Each head's logits get a learned spatial bias −β_h‖p_cand − p_point‖² (initial radii
@@ -34,6 +39,7 @@ import torch
 from torch import nn
 
 from graspenvs.text_embedding import EMBEDDING_DIM
+from policies.alignment.grounding import COLOUR_FEATURES
 
 POSITION_SCALE = 0.2   # m: positions are divided by this before the MLPs
 INITIAL_RADII = (0.02, 0.05, 0.10, 0.20)  # m: one per attention head (spatial bias)
@@ -74,8 +80,8 @@ class AlignmentNet(nn.Module):
         self.point_out = mlp([2 * dim, dim, dim])
         self.text = mlp([EMBEDDING_DIM, dim, dim])
         self.sim_proj = nn.Linear(dim, dim, bias=False)
-        self.key = nn.Linear(dim + 1, dim)
-        self.value = nn.Linear(dim + 1, dim)
+        self.key = nn.Linear(dim + 1 + COLOUR_FEATURES, dim)
+        self.value = nn.Linear(dim + 1 + COLOUR_FEATURES, dim)
         # candidate: xyz, approach, closing, width, standardised score, 4 kind one-hots
         self.cand = mlp([3 + 3 + 3 + 1 + 1 + 4, dim, dim])
         self.query = nn.Linear(dim + dim, dim)
@@ -113,12 +119,12 @@ class AlignmentNet(nn.Module):
 
     # -------------------------------------------------------------- forward
     def forward(self, proposals: torch.Tensor, proposal_mask: torch.Tensor, points: torch.Tensor,
-                point_mask: torch.Tensor, instruction: torch.Tensor) -> torch.Tensor:
+                point_mask: torch.Tensor, instruction: torch.Tensor, colour: torch.Tensor) -> torch.Tensor:
         b, kc, _ = proposals.shape
         t = self.text(instruction)                                          # (B, d)
         f = self.point_features(points, point_mask)                         # (B, M, d)
         sim = (self.sim_proj(f) * t[:, None]).sum(-1, keepdim=True) / math.sqrt(self.dim)
-        kv_in = torch.cat([f, sim], dim=-1)
+        kv_in = torch.cat([f, sim, colour], dim=-1)
         h, dh = self.heads, self.dim // self.heads
         keys = self.key(kv_in).view(b, -1, h, dh).transpose(1, 2)          # (B, H, M, dh)
         values = self.value(kv_in).view(b, -1, h, dh).transpose(1, 2)

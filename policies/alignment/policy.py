@@ -11,8 +11,8 @@ import torch
 from graspenvs.grasp_set import GraspSet
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposals import proposal_features, sample_scene_points
-from graspenvs.text_embedding import embed_instruction
 from policies.alignment.checkpoint import load_checkpoint
+from policies.alignment.grounding import colour_match, seen_projection
 from policies.heuristic import FailedGraspMemory
 
 
@@ -21,7 +21,8 @@ class AlignmentPolicy:
 
     Not privileged: it sees the proposals, ``num_points`` cloud points on objects (sampled with the
     policy's rng, reseeded by ``reset``), and the instruction text; never the segmentation or the
-    targets. In grasp phases grasps that already failed this episode are skipped while others remain
+    targets. The first decision of a process builds the seen-sentence projection (~900 MiniLM
+    encodings, a few seconds); later ones reuse it. In grasp phases grasps that already failed this episode are skipped while others remain
     (:class:`~policies.heuristic.FailedGraspMemory`, as for top_score and the oracle).
 
     Args:
@@ -50,13 +51,16 @@ class AlignmentPolicy:
         """(K,) float64 logits of the proposals for this observation (higher = preferred).
 
         The network sees the instruction's clause for ``phase`` (pick-n-place instructions join a
-        pick and a place clause: :func:`graspenvs.language.instruction_for_phase`).
+        pick and a place clause: :func:`graspenvs.language.instruction_for_phase`), as its MiniLM
+        embedding projected onto the seen sentences, and each point's match to the clause's colour
+        name (:mod:`policies.alignment.grounding`; both cached per distinct clause).
         """
         points, point_mask = sample_scene_points(obs, self.num_points, self.rng)
         text = instruction_for_phase(obs["instruction"], phase)
         x = [torch.from_numpy(proposal_features(proposals))[None], torch.ones(1, len(proposals)),
              torch.from_numpy(points)[None], torch.from_numpy(point_mask)[None],
-             torch.from_numpy(embed_instruction(text))[None]]
+             torch.from_numpy(np.array(seen_projection().project(text)))[None],
+             torch.from_numpy(colour_match(points[:, 3:], point_mask, text))[None]]
         prev = torch.get_num_threads()
         if self.threads is not None:
             torch.set_num_threads(self.threads)

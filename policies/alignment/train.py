@@ -3,7 +3,9 @@
 Loss per decision: −log Σ_{i ∈ positives} softmax(logits)_i (put the probability on *some* acceptable
 candidate) + ``choice_weight`` · cross-entropy of the oracle's own pick (its best-scored positive, so
 the policy also learns which acceptable candidate the oracle prefers). Each step draws a batch of
-decisions, and for each a fresh random subset of ``num_points`` of the scene's stored points.
+decisions, and for each a fresh random subset of ``num_points`` of the scene's stored points; for
+:data:`COLOUR_WORD_DROPOUT` of the decisions that name a colour the text input is the clause without
+its colour word (the colour match stays), so the network learns to find colours through the match.
 Scenes are split into train / validation by seed (every ``val_every``-th scene is held out);
 validation reports the share of decisions whose arg-max is a positive, per task.
 
@@ -22,11 +24,24 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from graspenvs.text_embedding import embed_instruction
 from policies.alignment.checkpoint import save_checkpoint
+from policies.alignment.grounding import (
+    TEXT_FEATURES,
+    colour_distance,
+    colour_features,
+    seen_projection,
+    without_colour_words,
+)
 from policies.alignment.model import AlignmentNet
 
 DEFAULT_CONFIG = {"dim": 64, "heads": 4, "neighbours": 8, "num_points": 512}
+# Share of the training decisions naming a colour whose text input is the projection of the clause
+# without its colour word (place clauses: with the neutral reference "the object"; see
+# grounding.without_colour_words); the colour match stays, so the network learns to find the colour
+# through it — what carries over to colour words and object names of the unseen split. 0.3 gave 33 %
+# on unseen place cases (3 runs) with references still mapped onto seen labels; 0.5 goes with the
+# neutral reference. Not tuned further.
+COLOUR_WORD_DROPOUT = 0.5
 
 
 class BCData:
@@ -36,7 +51,9 @@ class BCData:
         if not files:
             raise FileNotFoundError("no scene files (pick_*.npz / place_*.npz): run python -m policies.alignment.data")
         props, pmask, pts, ptmask, tasks = [], [], [], [], []
-        self.scene, self.emb, self.pos, self.choice = [], [], [], []
+        self.scene, self.emb, self.emb_nocolour, self.pos, self.choice = [], [], [], [], []
+        self.delta_e, self.has_colour = [], []
+        projection = seen_projection()
         for s, f in enumerate(files):
             d = np.load(f)
             n = len(d["proposals"])
@@ -53,7 +70,11 @@ class BCData:
                 pp = np.zeros(k, np.float32)
                 pp[:n] = pos
                 self.scene.append(s)
-                self.emb.append(embed_instruction(str(text)))
+                self.emb.append(projection.project(str(text)))
+                self.emb_nocolour.append(projection.project(without_colour_words(str(text))))
+                de = colour_distance(d["points"][:, 3:], str(text))
+                self.has_colour.append(de is not None)
+                self.delta_e.append(np.zeros(len(d["points"]), np.float16) if de is None else de.astype(np.float16))
                 self.pos.append(pp)
                 self.choice.append(int(c))
         self.props, self.pmask = torch.tensor(np.stack(props)), torch.tensor(np.stack(pmask))
@@ -61,17 +82,29 @@ class BCData:
         self.tasks = np.array(tasks)
         self.scene, self.choice = torch.tensor(self.scene), torch.tensor(self.choice)
         self.emb, self.pos = torch.tensor(np.stack(self.emb)), torch.tensor(np.stack(self.pos))
+        self.emb_nocolour = torch.tensor(np.stack(self.emb_nocolour))
+        self.delta_e = torch.tensor(np.stack(self.delta_e))          # (D, stored points) float16
+        self.has_colour = torch.tensor(self.has_colour, dtype=torch.float32)
 
     def __len__(self) -> int:
         return len(self.scene)
 
-    def batch(self, idx: torch.Tensor, num_points: int, gen: torch.Generator):
+    def batch(self, idx: torch.Tensor, num_points: int, gen: torch.Generator, colour_dropout: float = 0.0):
+        """Network inputs, positives and choices of decisions ``idx`` with a fresh point subset each.
+
+        ``colour_dropout``: share of the decisions given the colour-less text (:data:`COLOUR_WORD_DROPOUT`).
+        """
         s = self.scene[idx]
         stored = self.points.shape[1]
         sub = torch.stack([torch.randperm(stored, generator=gen)[:num_points] for _ in range(len(idx))])
         pts = torch.gather(self.points[s], 1, sub[..., None].expand(-1, -1, 6))
         ptm = torch.gather(self.point_mask[s], 1, sub)
-        return (self.props[s], self.pmask[s], pts, ptm, self.emb[idx]), self.pos[idx], self.choice[idx]
+        colour = colour_features(torch.gather(self.delta_e[idx].float(), 1, sub), ptm, self.has_colour[idx])
+        emb = self.emb[idx]
+        if colour_dropout > 0:
+            drop = (torch.rand(len(idx), generator=gen) < colour_dropout) & (self.has_colour[idx] > 0.5)
+            emb = torch.where(drop[:, None], self.emb_nocolour[idx], emb)
+        return (self.props[s], self.pmask[s], pts, ptm, emb, colour), self.pos[idx], self.choice[idx]
 
 
 def bc_loss(logits: torch.Tensor, positives: torch.Tensor, choice: torch.Tensor, choice_weight: float = 0.5):
@@ -104,7 +137,7 @@ def evaluate(net: AlignmentNet, data: BCData, idx: torch.Tensor, num_points: int
 
 def train(data_dir: str | Path, out: str | Path | None, steps: int = 3000, batch_size: int = 32, lr: float = 1e-3,
           seed: int = 0, val_every: int = 10, threads: int | None = None, config: dict | None = None,
-          log_every: int = 100) -> tuple[AlignmentNet, list[dict]]:
+          log_every: int = 100, colour_dropout: float = COLOUR_WORD_DROPOUT) -> tuple[AlignmentNet, list[dict]]:
     """Train on every scene file in ``data_dir``; write the checkpoint to ``out`` (unless None).
 
     Returns the network and the log (one dict per ``log_every`` steps: train loss, validation metrics).
@@ -112,7 +145,7 @@ def train(data_dir: str | Path, out: str | Path | None, steps: int = 3000, batch
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(seed)
-    cfg = {**DEFAULT_CONFIG, **(config or {})}
+    cfg = {**DEFAULT_CONFIG, **(config or {}), "text_features": TEXT_FEATURES}
     files = sorted(Path(data_dir).glob("p*_*.npz"))
     data = BCData(files)
     scene_val = np.array([i % val_every == val_every - 1 for i in range(len(files))])
@@ -125,7 +158,7 @@ def train(data_dir: str | Path, out: str | Path | None, steps: int = 3000, batch
     log, running, t0 = [], [], time.perf_counter()
     for step in range(1, steps + 1):
         pick = train_idx[torch.randint(len(train_idx), (batch_size,), generator=gen)]
-        x, pos, ch = data.batch(pick, cfg["num_points"], gen)
+        x, pos, ch = data.batch(pick, cfg["num_points"], gen, colour_dropout)
         loss = bc_loss(net(*x), pos, ch)
         opt.zero_grad()
         loss.backward()
@@ -141,6 +174,7 @@ def train(data_dir: str | Path, out: str | Path | None, steps: int = 3000, batch
             log.append(entry)
             print(json.dumps(entry), flush=True)
     meta = {"steps": steps, "batch_size": batch_size, "lr": lr, "seed": seed, "scenes": len(files),
+            "colour_word_dropout": colour_dropout,
             "decisions": len(data), "train_decisions": len(train_idx), "val_decisions": len(val_idx),
             "final": log[-1] if log else {}, "wall_time_s": round(time.perf_counter() - t0, 1)}
     if out is not None:
