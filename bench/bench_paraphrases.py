@@ -16,10 +16,9 @@ import argparse
 import statistics
 import time
 
-from eval.cli import TASK_ENV_IDS
 from eval.executor import InProcessExecutor, Job, LocalProcessExecutor
 from eval.rollout import EpisodeSpec, run_job
-from graspenvs.cases import OBJECTS_PER_SCENE, load_cases
+from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE, load_cases
 
 # case id → paraphrases of its template instruction (same acceptable targets)
 PARAPHRASES: dict[str, tuple[str, ...]] = {
@@ -49,7 +48,7 @@ def main() -> None:
     if missing:
         raise SystemExit(f"paraphrases for unknown cases: {missing}")
     ap_size = 128  # the CLI's default --camera-size
-    cfg = {"env_id": TASK_ENV_IDS["pick"], "env_kwargs": {"split": "seen", "camera_width": ap_size,
+    cfg = {"env_id": ENV_IDS["pick"], "env_kwargs": {"split": "seen", "camera_width": ap_size,
            "camera_height": ap_size, "num_objects": OBJECTS_PER_SCENE[("pick", "seen")]},
            "policy": args.policy, "proposer": args.proposer}
     jobs = []

@@ -35,12 +35,10 @@ from eval.records import EpisodeLog, write_summary
 from eval.rollout import EpisodeSpec, run_job
 from eval.table import print_results
 from grasp_models.registry import PROPOSER_NAMES
-from graspenvs.cases import OBJECTS_PER_SCENE
+from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE
 from graspenvs.objects import load_catalogue
 from policies.heuristic import POLICY_NAMES
 
-TASK_ENV_IDS = {"pick": "graspenvs/ClutterPick-v0", "place": "graspenvs/ClutterPlace-v0",
-                "pickplace": "graspenvs/ClutterPickPlace-v0"}
 BENCHMARK_SEED = 1234  # A²'s seed; run r of a case uses seed BENCHMARK_SEED + r
 
 
@@ -73,7 +71,7 @@ def run_eval(args) -> dict[str, Any]:
     # objects per fresh scene: the flag, else the benchmark's size for this task / split (A²: unseen
     # scenes are smaller); benchmark cases bring their own objects.
     env_kwargs["num_objects"] = args.num_objects or OBJECTS_PER_SCENE[(args.task, args.split)]
-    cfg = {"env_id": TASK_ENV_IDS[args.task], "env_kwargs": env_kwargs, "policy": args.policy,
+    cfg = {"env_id": ENV_IDS[args.task], "env_kwargs": env_kwargs, "policy": args.policy,
            "proposer": args.proposer}
     specs = _episode_specs(args)
     log.check_or_write_meta({"task": args.task, "split": args.split, "policy": args.policy,
@@ -153,7 +151,7 @@ def _with_observers(cfg: dict[str, Any], args) -> dict[str, Any]:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="graspenvs-eval", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", choices=sorted(TASK_ENV_IDS), default="pick")
+    p.add_argument("--task", choices=sorted(ENV_IDS), default="pick")
     p.add_argument("--split", choices=["seen", "unseen"], default="seen")
     p.add_argument("--policy", choices=list(POLICY_NAMES), default="oracle",
                    help="a2 = the A²-style learned alignment policy (policies/checkpoints/alignment_v1.pt)")

@@ -31,11 +31,12 @@ from pathlib import Path
 import numpy as np
 
 from grasp_models.diffusion.data_gen import map_workers
+from graspenvs.cases import ENV_IDS
 
 STORED_POINTS = 1024  # object points (above the table) kept per scene
 NUM_PROPOSALS = 64
 PICK_OBJECT_COUNTS = (6, 9, 12, 15)  # one env (~0.7 GB) per count and worker
-TASK_ENV = {"pick": "graspenvs/ClutterPick-v0", "place": "graspenvs/ClutterPlace-v0"}
+TASK_ENV = {task: ENV_IDS[task] for task in ("pick", "place")}  # the tasks with BC data
 
 
 def _labels(task: str, base, proposals, rng: np.random.Generator, count: int):
