@@ -16,6 +16,7 @@ import argparse
 import statistics
 import time
 
+from eval.cli import DEFAULT_CAMERA_SIZE
 from eval.executor import InProcessExecutor, Job, LocalProcessExecutor
 from eval.rollout import EpisodeSpec, run_job
 from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE, load_cases
@@ -47,9 +48,8 @@ def main() -> None:
     missing = sorted(set(PARAPHRASES) - set(cases))
     if missing:
         raise SystemExit(f"paraphrases for unknown cases: {missing}")
-    ap_size = 128  # the CLI's default --camera-size
-    cfg = {"env_id": ENV_IDS["pick"], "env_kwargs": {"split": "seen", "camera_width": ap_size,
-           "camera_height": ap_size, "num_objects": OBJECTS_PER_SCENE[("pick", "seen")]},
+    cfg = {"env_id": ENV_IDS["pick"], "env_kwargs": {"split": "seen", "camera_width": DEFAULT_CAMERA_SIZE,
+           "camera_height": DEFAULT_CAMERA_SIZE, "num_objects": OBJECTS_PER_SCENE[("pick", "seen")]},
            "policy": args.policy, "proposer": args.proposer}
     jobs = []
     for cid, case in cases.items():

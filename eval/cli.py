@@ -39,6 +39,7 @@ from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE
 from graspenvs.objects import load_catalogue
 from policies.heuristic import POLICY_NAMES
 
+DEFAULT_CAMERA_SIZE = 128  # pixels, camera width = height
 BENCHMARK_SEED = 1234  # A²'s seed; run r of a case uses seed BENCHMARK_SEED + r
 
 
@@ -167,7 +168,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="objects per fresh random scene (default: the benchmark's for the task and split: "
                         "pick 15 / unseen 10, place 8, pick-n-place 15 + 8 / unseen 10 + 8)")
     p.add_argument("--seed", type=int, default=BENCHMARK_SEED)
-    p.add_argument("--camera-size", type=int, default=128, help="camera width = height (pixels)")
+    p.add_argument("--camera-size", type=int, default=DEFAULT_CAMERA_SIZE, help="camera width = height (pixels)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (one simulator each)")
     p.add_argument("--out", required=True, help="results directory (resumed if it exists)")
     p.add_argument("--record", metavar="DIR", default=None,

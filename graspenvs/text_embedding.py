@@ -65,7 +65,7 @@ class MiniLM(nn.Module):
     def __init__(self, vocab: int = 30522, dim: int = 384, layers: int = 6, heads: int = 12,
                  ffn: int = 1536, max_positions: int = 512, eps: float = 1e-12):
         super().__init__()
-        self.heads, self.eps = heads, eps
+        self.heads = heads
         self.word = nn.Embedding(vocab, dim)
         self.position = nn.Embedding(max_positions, dim)
         self.token_type = nn.Embedding(2, dim)

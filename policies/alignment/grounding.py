@@ -216,8 +216,7 @@ class SeenProjection:
             len(self.templates), len(self.relations), len(self.labels), EMBEDDING_DIM)
         self.label_embeddings = encode_texts(self.labels)
         self.relation_embeddings = self._relation_contexts(self.relations)       # (T, R, 384)
-        self.neutral_sentences = [normalise_text(PLACE_TEMPLATES[t].format(relation=r, reference=NEUTRAL_REFERENCE))
-                                  for t in self.templates for r in self.relations]
+        self.neutral_sentences = self._neutral_texts(self.relations)  # the texts of relation_embeddings
         # a reference is "known" when it is as close to a seen label as two distinct seen labels
         # typically are to each other (median nearest-other-label cosine; measured 0.74)
         sim = self.label_embeddings @ self.label_embeddings.T
@@ -236,11 +235,15 @@ class SeenProjection:
         """Whether a reference phrase is near a seen label (see :attr:`known_reference_similarity`)."""
         return float((self.label_embeddings @ embed_instruction(reference)).max()) >= self.known_reference_similarity
 
-    def _relation_contexts(self, relations: list[str]) -> np.ndarray:
+    def _neutral_texts(self, relations: list[str]) -> list[str]:
+        """Each place template with each relation and the neutral reference, template-major."""
         from graspenvs.language import PLACE_TEMPLATES
 
-        texts = [PLACE_TEMPLATES[t].format(relation=r, reference=NEUTRAL_REFERENCE)
-                 for t in self.templates for r in relations]
+        return [normalise_text(PLACE_TEMPLATES[t].format(relation=r, reference=NEUTRAL_REFERENCE))
+                for t in self.templates for r in relations]
+
+    def _relation_contexts(self, relations: list[str]) -> np.ndarray:
+        texts = self._neutral_texts(relations)
         return encode_texts(texts).reshape(len(self.templates), len(relations), EMBEDDING_DIM)
 
     def relation_weights(self, relation: str) -> np.ndarray:

@@ -22,8 +22,9 @@ class AlignmentPolicy:
     Not privileged: it sees the proposals, ``num_points`` cloud points on objects (sampled with the
     policy's rng, reseeded by ``reset``), and the instruction text; never the segmentation or the
     targets. The first decision of a process builds the seen-sentence projection (~900 MiniLM
-    encodings, a few seconds); later ones reuse it. In grasp phases grasps that already failed this episode are skipped while others remain
-    (:class:`~policies.heuristic.FailedGraspMemory`, as for top_score and the oracle).
+    encodings, ~2 s); later ones reuse it. In grasp phases grasps that already failed this episode
+    are skipped while others remain (:class:`~policies.heuristic.FailedGraspMemory`, as for
+    top_score and the oracle).
 
     Args:
         checkpoint: a file written by :mod:`policies.alignment.train` (default: the shipped one).

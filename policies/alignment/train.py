@@ -5,7 +5,8 @@ candidate) + ``choice_weight`` · cross-entropy of the oracle's own pick (its be
 the policy also learns which acceptable candidate the oracle prefers). Each step draws a batch of
 decisions, and for each a fresh random subset of ``num_points`` of the scene's stored points; for
 :data:`COLOUR_WORD_DROPOUT` of the decisions that name a colour the text input is the clause without
-its colour word (the colour match stays), so the network learns to find colours through the match.
+its colour word — a place clause gets the neutral reference "the object" instead — while the colour
+match stays, so the network learns to find colours through the match.
 Scenes are split into train / validation by seed (every ``val_every``-th scene is held out);
 validation reports the share of decisions whose arg-max is a positive, per task.
 
