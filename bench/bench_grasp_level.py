@@ -25,11 +25,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import time
 from pathlib import Path
 
 import numpy as np
+
+from grasp_models.diffusion.data_gen import map_workers
 
 SPLITS = {"seen": 15, "unseen": 10}
 
@@ -130,8 +131,7 @@ def main() -> None:
     jobs = [(w, split, seeds[w:: args.workers], proposers, args.top, args.per_object) for split in args.splits
             for w in range(args.workers)]
     t0 = time.perf_counter()
-    with mp.get_context("forkserver").Pool(args.workers) as pool:
-        rows = [r for part in pool.map(_worker, jobs) for r in part]
+    rows = map_workers(_worker, jobs, args.workers)
     print(f"\n{args.scenes} held-out scenes per split, top-{args.top} executed in physics, "
           f"{time.perf_counter() - t0:.0f} s")
     keys = ["top1", "top10", "top10_any", "object_top1", "no_collision", "reachable", "cloud_free", "coverage",

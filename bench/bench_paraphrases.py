@@ -16,7 +16,7 @@ import argparse
 import statistics
 import time
 
-from eval.cli import DEFAULT_CAMERA_SIZE
+from eval.config import DEFAULT_CAMERA_SIZE
 from eval.executor import InProcessExecutor, Job, LocalProcessExecutor
 from eval.rollout import EpisodeSpec, run_job
 from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE, load_cases

@@ -29,7 +29,8 @@ from typing import Any
 from tqdm import tqdm
 
 import graspenvs
-from eval.executor import InProcessExecutor, Job, LocalProcessExecutor
+from eval.config import BENCHMARK_SEED, DEFAULT_CAMERA_SIZE, EvalConfig
+from eval.executor import Job, make_executor
 from eval.metrics import summarise
 from eval.records import EpisodeLog, write_summary
 from eval.rollout import EpisodeSpec, run_job
@@ -37,13 +38,10 @@ from eval.table import print_results
 from grasp_models.registry import PROPOSER_NAMES
 from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE
 from graspenvs.objects import load_catalogue
-from policies.heuristic import POLICY_NAMES
-
-DEFAULT_CAMERA_SIZE = 128  # pixels, camera width = height
-BENCHMARK_SEED = 1234  # A²'s seed; run r of a case uses seed BENCHMARK_SEED + r
+from policies.registry import POLICY_NAMES
 
 
-def _episode_specs(args) -> list[EpisodeSpec]:
+def _episode_specs(args: EvalConfig) -> list[EpisodeSpec]:
     from graspenvs.cases import load_cases
 
     if args.episodes is not None:
@@ -65,7 +63,8 @@ def _cases_digest(task: str, split: str) -> str:
     return hashlib.sha256(case_file(task, split).read_bytes()).hexdigest()[:16]
 
 
-def run_eval(args) -> dict[str, Any]:
+def run_eval(args: EvalConfig) -> dict[str, Any]:
+    """Run (or resume) one evaluation; stream records to ``args.out``, print and return the summary."""
     out = Path(args.out)
     log = EpisodeLog(out)
     env_kwargs = {"split": args.split, "camera_width": args.camera_size, "camera_height": args.camera_size}
@@ -74,6 +73,8 @@ def run_eval(args) -> dict[str, Any]:
     env_kwargs["num_objects"] = args.num_objects or OBJECTS_PER_SCENE[(args.task, args.split)]
     cfg = {"env_id": ENV_IDS[args.task], "env_kwargs": env_kwargs, "policy": args.policy,
            "proposer": args.proposer}
+    if args.checkpoint is not None:
+        cfg["checkpoint"] = str(Path(args.checkpoint).resolve())
     specs = _episode_specs(args)
     log.check_or_write_meta({"task": args.task, "split": args.split, "policy": args.policy,
                              "proposer": args.proposer, "runs": args.runs, "seed": args.seed,
@@ -86,7 +87,7 @@ def run_eval(args) -> dict[str, Any]:
     todo = [Job(s.key, {"cfg": job_cfg, "spec": s.__dict__}) for s in specs if s.key not in done]
     if done:
         print(f"resuming {out}: {len(done)} episodes already recorded, {len(todo)} to run", file=sys.stderr)
-    executor = LocalProcessExecutor(args.workers) if args.workers > 1 else InProcessExecutor()
+    executor = make_executor(args.executor, args.workers, args.address)
     t0 = time.perf_counter()
     with tqdm(total=len(specs), initial=len(specs) - len(todo), desc=f"{args.task}/{args.split}",
               unit="ep", file=sys.stderr, dynamic_ncols=True) as bar:
@@ -137,7 +138,7 @@ def table_cli(argv: list[str]) -> int:
     return 0
 
 
-def _with_observers(cfg: dict[str, Any], args) -> dict[str, Any]:
+def _with_observers(cfg: dict[str, Any], args: EvalConfig) -> dict[str, Any]:
     """``cfg`` plus what ``--record`` / ``--video`` ask for (kept out of meta.json: they change no result)."""
     out = dict(cfg)
     if args.record:
@@ -155,7 +156,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--task", choices=sorted(ENV_IDS), default="pick")
     p.add_argument("--split", choices=["seen", "unseen"], default="seen")
     p.add_argument("--policy", choices=list(POLICY_NAMES), default="oracle",
-                   help="a2 = the A²-style learned alignment policy (policies/checkpoints/alignment_v1.pt)")
+                   help="a2 = the A²-style learned alignment policy (policies/checkpoints/alignment_v1.pt); "
+                        "ppo = the same network trained by PPO (policies/checkpoints/ppo_v1.pt)")
+    p.add_argument("--checkpoint", default=None,
+                   help="a2 / ppo only: another alignment-network checkpoint (e.g. a PPO run's policy.pt)")
     p.add_argument("--proposer", choices=list(PROPOSER_NAMES), default="antipodal",
                    help="grasp proposer (grasp_models/registry.py): diffusion = diffusion samples → constraint filter → "
                         "genetic refinement → learned evaluator; diffusion-raw = the diffusion model alone; "
@@ -170,6 +174,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=BENCHMARK_SEED)
     p.add_argument("--camera-size", type=int, default=DEFAULT_CAMERA_SIZE, help="camera width = height (pixels)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (one simulator each)")
+    p.add_argument("--executor", choices=["local", "ray"], default="local",
+                   help="local: --workers processes on this machine; ray: Ray tasks (pip install \"graspenvs[ray]\")")
+    p.add_argument("--address", default=None,
+                   help="with --executor ray: a running cluster (auto, ray://HOST:10001); default: a local Ray "
+                        "with --workers CPUs")
     p.add_argument("--out", required=True, help="results directory (resumed if it exists)")
     p.add_argument("--record", metavar="DIR", default=None,
                    help="write a rerun recording (.rrd) per episode to DIR; open it with `rerun FILE.rrd`")
@@ -206,12 +215,10 @@ def main(argv: list[str] | None = None) -> int:
         from graspenvs.cases import make_cases_cli
 
         return make_cases_cli(argv[1:])
-    args = _parser().parse_args(argv)
-    for name in ("runs", "workers", "camera_size"):
-        if getattr(args, name) < 1:
-            raise SystemExit(f"--{name.replace('_', '-')} must be >= 1")
-    if args.video_size < 64 or args.video_size % 16:
-        raise SystemExit(f"--video-size must be a multiple of 16 and >= 64 (H.264 blocks), got {args.video_size}")
+    try:
+        args = EvalConfig(**vars(_parser().parse_args(argv)))
+    except ValueError as e:
+        raise SystemExit(f"graspenvs-eval: --{e}") from None
     from eval.executor import JobError
 
     try:

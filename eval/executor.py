@@ -36,7 +36,8 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
-__all__ = ["Executor", "InProcessExecutor", "Job", "JobError", "LocalProcessExecutor", "default_start_method"]
+__all__ = ["Executor", "InProcessExecutor", "Job", "JobError", "LocalProcessExecutor", "RayExecutor", "default_start_method",
+           "make_executor"]
 
 
 @dataclass(frozen=True)
@@ -149,3 +150,74 @@ class LocalProcessExecutor:
                         p.terminate()
                 for p in procs:
                     p.join(timeout=5)
+
+
+class RayExecutor:
+    """The same interface on a Ray cluster (``pip install "graspenvs[ray]"``): one Ray task per job.
+
+    ``address`` None starts a local Ray instance with ``workers`` CPUs (one simulator per task slot);
+    ``"auto"`` or ``"ray://host:10001"`` joins a running cluster, whose nodes must have graspenvs
+    installed (the same version: a job carries only its payload, no code). Ray worker processes live
+    across tasks, so the module-level caches above (the env, the loaded policy) are built once per
+    Ray worker, as in :class:`LocalProcessExecutor`. Every job is submitted at once and Ray schedules
+    them (``num_cpus=1`` each); results are yielded as they finish. A job's exception is re-raised as
+    :class:`JobError` naming the job; on an error, ``KeyboardInterrupt`` or an abandoned generator
+    the jobs still pending are cancelled. ``initializer`` is not offered: build state lazily.
+    """
+
+    def __init__(self, workers: int | None = None, address: str | None = None):
+        if workers is not None and workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers, self.address = workers, address
+
+    def _init(self):
+        try:
+            import ray
+        except ModuleNotFoundError as exc:
+            raise ModuleNotFoundError("the Ray executor needs the `ray` package: pip install \"graspenvs[ray]\" "
+                                      "(or pip install ray)") from exc
+        if not ray.is_initialized():
+            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+            if self.address is None:
+                kwargs["num_cpus"] = self.workers
+            ray.init(address=self.address, **kwargs)
+        return ray
+
+    def map_unordered(self, fn: Callable[[Job], dict], jobs: Sequence[Job]) -> Iterator[dict]:
+        jobs = list(jobs)
+        if not jobs:
+            return
+        ray = self._init()
+        task = ray.remote(num_cpus=1, max_retries=0)(_call_job)
+        pending = {task.remote(fn, job): job for job in jobs}
+        try:
+            while pending:
+                (ref,), _ = ray.wait(list(pending), num_returns=1)
+                job = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except ray.exceptions.RayTaskError as exc:
+                    cause = exc.cause if isinstance(getattr(exc, "cause", None), BaseException) else exc
+                    raise JobError(job.key, cause) from exc
+                except ray.exceptions.RayError as exc:  # worker died, node lost, object lost
+                    raise JobError(job.key, exc, note="a Ray worker or node failed") from exc
+                yield result
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+
+
+def _call_job(fn: Callable[[Job], dict], job: Job) -> dict:
+    return fn(job)
+
+
+def make_executor(kind: str = "local", workers: int = 1, address: str | None = None) -> Executor:
+    """``"local"``: :class:`LocalProcessExecutor` with ``workers`` processes (in-process for 1);
+    ``"ray"``: :class:`RayExecutor` (``address`` None = a local Ray with ``workers`` CPUs)."""
+    if kind == "ray":
+        return RayExecutor(workers, address)
+    if kind != "local":
+        raise ValueError(f"executor must be 'local' or 'ray', got {kind!r}")
+    if address is not None:
+        raise ValueError("address is for the Ray executor (executor='ray')")
+    return LocalProcessExecutor(workers) if workers > 1 else InProcessExecutor()

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from eval.table import print_table4, table4_markdown
 from grasp_models.registry import PROPOSER_NAMES
+from policies.registry import POLICY_NAMES
 
 TASKS = ("pick", "place", "pickplace")
 SPLITS = ("seen", "unseen")
@@ -41,7 +42,8 @@ def cells(tasks, splits, policies, proposers) -> list[tuple[str, str, str, str, 
 
 
 def matrix_cli(argv: list[str]) -> int:
-    from eval.cli import _parser, load_result_summary, run_eval
+    from eval.cli import load_result_summary, run_eval
+    from eval.config import EvalConfig
 
     ap = argparse.ArgumentParser(prog="graspenvs-eval matrix", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -49,9 +51,12 @@ def matrix_cli(argv: list[str]) -> int:
     ap.add_argument("--runs", type=int, default=15, help="runs per benchmark case (A²: 15)")
     ap.add_argument("--max-cases", type=int, default=None, help="only the first N cases of each split")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--executor", choices=["local", "ray"], default="local", help="as graspenvs-eval --executor")
+    ap.add_argument("--address", default=None, help="as graspenvs-eval --address (Ray cluster)")
     ap.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     ap.add_argument("--splits", nargs="+", choices=SPLITS, default=list(SPLITS))
-    ap.add_argument("--policies", nargs="+", choices=MATRIX_POLICIES, default=list(MATRIX_POLICIES))
+    ap.add_argument("--policies", nargs="+", choices=list(POLICY_NAMES), default=list(MATRIX_POLICIES),
+                    help="default: the A² Table-4 rows; ppo (the PPO-trained network) on request")
     ap.add_argument("--proposers", nargs="+", choices=list(PROPOSER_NAMES), default=list(PROPOSERS))
     a = ap.parse_args(argv)
     if a.runs < 1 or a.workers < 1:
@@ -61,12 +66,10 @@ def matrix_cli(argv: list[str]) -> int:
     t0 = time.perf_counter()
     for k, (task, split, policy, proposer, name) in enumerate(todo, 1):
         print(f"[matrix {k}/{len(todo)}] {name}  ({time.perf_counter() - t0:.0f} s so far)", file=sys.stderr)
-        argv_cell = ["--task", task, "--split", split, "--policy", policy, "--proposer", proposer,
-                     "--runs", str(a.runs), "--workers", str(a.workers), "--out", str(out / name)]
-        if a.max_cases is not None:
-            argv_cell += ["--max-cases", str(a.max_cases)]
         try:
-            run_eval(_parser().parse_args(argv_cell))
+            run_eval(EvalConfig(out=str(out / name), task=task, split=split, policy=policy, proposer=proposer,
+                                runs=a.runs, max_cases=a.max_cases, workers=a.workers,
+                                executor=a.executor, address=a.address))
         except KeyboardInterrupt:
             print(f"\ninterrupted: finished cells and episodes are kept in {out}; re-run the same command "
                   "to resume", file=sys.stderr)

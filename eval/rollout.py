@@ -123,7 +123,7 @@ def _components(cfg: dict[str, Any]):
             _CACHE["env"].close()
         env = gym.make(cfg["env_id"], **cfg["env_kwargs"])
         _CACHE.update(key=key, env=env, proposer=make_proposer(cfg["proposer"]),
-                      place_proposer=make_place_proposer(), policy=make_policy(cfg["policy"]))
+                      place_proposer=make_place_proposer(), policy=make_policy(cfg["policy"], checkpoint=cfg.get("checkpoint")))
     return _CACHE["env"], _CACHE["proposer"], _CACHE["policy"], _CACHE["place_proposer"]
 
 

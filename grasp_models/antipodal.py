@@ -413,10 +413,10 @@ class AntipodalProposer:
                 # TCP-frame coordinates: x = cosφ·v − sinφ·u, z = cosφ·u + sinφ·v − depth.
                 ex = np.float32(cphi) * ev - np.float32(sphi) * eu
                 ez = np.float32(cphi) * eu + np.float32(sphi) * ev - np.float32(depth)
-                near = self._near_hand._mask(ex, ey, ez, ew)
+                near = self._near_hand.hits(ex, ey, ez, ew)
                 n_near = np.bincount(eo[near], minlength=n_pairs)
                 hx, hy, hz, hw, ho = ex[near], ey[near], ez[near], ew[near], eo[near]
-                n_hit = np.bincount(ho[self.hand._mask(hx, hy, hz, hw)], minlength=n_pairs)
+                n_hit = np.bincount(ho[self.hand.hits(hx, hy, hz, hw)], minlength=n_pairs)
                 in_pad = np.abs(ex) <= PAD_HALF_X
                 ry, rz, rw = ey[in_pad], ez[in_pad], ew[in_pad]
                 region = ((np.abs(ry) < 0.5 * rw) & (rz >= PAD_Z_MIN) & (rz <= PAD_Z_MAX)

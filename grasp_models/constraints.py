@@ -108,7 +108,7 @@ class GraspConstraints:
                 ci = flat // pt.shape[1]
                 x, y, z = lx.ravel()[flat], ly.ravel()[flat], lz.ravel()[flat]
                 wp = w[sl].astype(np.float32)[ci]
-                hit = self.hand._mask(x, y, z, wp)
+                hit = self.hand.hits(x, y, z, wp)
                 collide[sl] = np.bincount(ci[hit], minlength=len(sl)) > 0
                 between = between_pads(x, y, z, wp)
                 support[sl] = np.bincount(ci[between], minlength=len(sl))

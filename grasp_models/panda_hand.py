@@ -120,9 +120,12 @@ class PandaHandModel:
         Points strictly between the fingers (|y| < width/2) are never inside a finger box.
         """
         local = np.asarray(local, dtype=np.float64).reshape(-1, 3)
-        return self._mask(local[:, 0], local[:, 1], local[:, 2], np.broadcast_to(widths, local[:, 0].shape))
+        return self.hits(local[:, 0], local[:, 1], local[:, 2], np.broadcast_to(widths, local[:, 0].shape))
 
-    def _mask(self, x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> np.ndarray:
+    def hits(self, x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Mask of points inside any hand box, from their TCP-frame coordinates as separate arrays
+        (x, y, z in metres, each (P,)) and the opening ``w`` of each point's grasp (P,): the per-pair
+        form the proposers' vectorised collision tests call on (grasp, point) pairs."""
         ax = np.abs(x)
         ay_rel = np.abs(y) - 0.5 * w  # offset outward from the pad face
         hit = np.zeros(x.shape, dtype=bool)

@@ -68,7 +68,7 @@ from grasp_models.constraints import CONSTRAINT_NAMES, GraspConstraints
 from grasp_models.diffusion.points import TABLE_EPS, TABLE_Z
 from grasp_models.grasp_ops import grasp_nms, majority_object_ids
 from grasp_models.pointcloud import validate_points
-from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
+from graspenvs.grasp_set import JAW_FLIP, PANDA_MAX_WIDTH, GraspSet
 
 ROT_DISTANCE_SCALE = 0.05  # m per radian in the crowding distance
 
@@ -140,7 +140,7 @@ class GeneticRefiner:
                 t = rng.random(len(m))
                 rb = rot[b[m]].copy()
                 flip = np.einsum("ij,ij->i", rot[a[m], :, 1], rb[:, :, 1]) < 0
-                rb[flip] = rb[flip] @ np.diag([-1.0, -1.0, 1.0])
+                rb[flip] = rb[flip] @ JAW_FLIP
                 for j, (i, tt) in enumerate(zip(m, t)):
                     key = Rotation.from_matrix(np.stack([rot[a[i]], rb[j]]))
                     s = Slerp([0.0, 1.0], key)
@@ -190,7 +190,7 @@ class GeneticRefiner:
 def _angle(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
     """Rotation angle (rad) between matching rotation matrices, sign-symmetric about the approach."""
     tr = np.einsum("kij,kij->k", ra, rb)
-    tr_flip = np.einsum("kij,kij->k", ra, rb @ np.diag([-1.0, -1.0, 1.0]))
+    tr_flip = np.einsum("kij,kij->k", ra, rb @ JAW_FLIP)
     return np.arccos(np.clip((np.maximum(tr, tr_flip) - 1.0) / 2.0, -1.0, 1.0))
 
 

@@ -12,7 +12,7 @@ from mani_skill.utils.structs import Actor
 from graspenvs.objects import ObjectSpec, mesh_paths
 
 # PhysX has no rolling friction: damping keeps low-poly round objects from rolling forever
-# (platform-notes). Linear damping stays small so falls and lifts are not visibly slowed.
+# (docs/platform.md). Linear damping stays small so falls and lifts are not visibly slowed.
 ANGULAR_DAMPING = 1.0
 LINEAR_DAMPING = 0.05
 RESTITUTION = 0.0

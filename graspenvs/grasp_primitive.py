@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from graspenvs.grasp_set import PANDA_MAX_WIDTH, matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from graspenvs.grasp_set import JAW_FLIP, PANDA_MAX_WIDTH, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from graspenvs.motion import gripper_action, straight_line
 
 PREGRASP_OFFSET = 0.10      # m behind the grasp pose along the approach axis
@@ -122,17 +122,13 @@ def parse_grasp_action(action) -> GraspAction:
     return GraspAction(p, quat_wxyz_to_matrix(q), width if width > 0 else PANDA_MAX_WIDTH)
 
 
-def _flip_about_approach(R: np.ndarray) -> np.ndarray:
-    """The same parallel-jaw grasp rotated 180° about its approach axis."""
-    return R @ np.diag([-1.0, -1.0, 1.0])
-
 
 def plan_grasp(planner, grasp: GraspAction, q_ready: torch.Tensor):
     """Joint paths (pregrasp, approach, lift) for the grasp or its 180° twin, or None if unreachable.
 
     Of the two symmetric hand orientations, the one needing less wrist rotation is tried first.
     """
-    candidates = [grasp.rotation, _flip_about_approach(grasp.rotation)]
+    candidates = [grasp.rotation, grasp.rotation @ JAW_FLIP]
     # Prefer the orientation whose x axis points like the rest pose's (x ≈ +world x for top-down).
     candidates.sort(key=lambda R: -R[0, 0])
     for R in candidates:

@@ -20,6 +20,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 PANDA_MAX_WIDTH = 0.08  # metres, fully open Panda hand
+# A parallel-jaw grasp turned 180° about its approach (+z) axis is the same grasp: R @ JAW_FLIP.
+JAW_FLIP = np.diag([-1.0, -1.0, 1.0])
+JAW_FLIP.setflags(write=False)
 
 # Env action layout: [x, y, z, qw, qx, qy, qz, width]
 ACTION_DIM = 8

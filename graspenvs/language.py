@@ -3,7 +3,7 @@
 Place instructions ("put it {relation} the {reference}", three templates, uniform) are made by
 :func:`make_place_instruction`; the relation vocabulary lives in :mod:`graspenvs.relations`.
 
-Templates (A², sampled with p = .4 / .2 / .1 / .1 / .2; see protocol.md):
+Templates (A², sampled with p = .4 / .2 / .1 / .1 / .2; see docs/protocol.md):
 
 ==================  ==============================  ===================================
 name                text                            keyword comes from

@@ -1,7 +1,7 @@
 """Arm motion for the primitives: Cartesian waypoints → joint targets by IK, executed by PD control.
 
 ManiSkill's ``pd_ee_pose`` controller re-solves IK from the current joints at every control step and,
-when IK fails, silently keeps the old target (platform-notes). We instead solve the whole straight-line
+when IK fails, silently keeps the old target (docs/platform.md). We instead solve the whole straight-line
 path *before* moving (pinocchio IK through ManiSkill's :class:`Kinematics`, each waypoint seeded by the
 previous one), so an unreachable grasp is a clean failed attempt with the scene untouched, and then
 play the joint targets back straight on the articulation's PhysX drives (:class:`JointDrives`), one
@@ -24,7 +24,7 @@ from graspenvs.grasp_set import matrix_to_quat_wxyz
 
 # Panda finger joint range used by ManiSkill's gripper controller (metres per finger).
 FINGER_LOWER, FINGER_UPPER = -0.01, 0.04
-WAYPOINT_SPACING = 0.02  # metres between IK waypoints on a straight segment (platform-notes: ~2 cm)
+WAYPOINT_SPACING = 0.02  # metres between IK waypoints on a straight segment (docs/platform.md: ~2 cm)
 
 
 def gripper_action(width: float) -> float:

@@ -1,7 +1,7 @@
 """Spatial relations of a place instruction, judged on the **settled** scene after a physical place.
 
 A² judges a place decision on a height map without executing it; we execute the place and judge
-where the object came to rest. Vocabulary (A², see protocol.md), by split:
+where the object came to rest. Vocabulary (A², see docs/protocol.md), by split:
 
 =========  ======================  ==========================================
 region     seen                    unseen

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from graspenvs.grasp_set import GraspSet
+from graspenvs.grasp_set import JAW_FLIP, GraspSet
 
 
 class FailedGraspMemory:
@@ -30,6 +30,7 @@ class FailedGraspMemory:
         """Call at the start of ``act``: files the previous choice as failed if nothing was lifted."""
         if self._last is not None and info.get("attempts", 0) > 0 and info.get("lifted_object", -1) < 0:
             self.failed.append(self._last)
+        self._last = None  # each choice is judged once
 
     def allowed(self, proposals: GraspSet) -> np.ndarray:
         ok = np.ones(len(proposals), dtype=bool)
@@ -41,7 +42,7 @@ class FailedGraspMemory:
             cos = (np.einsum("kij,ij->k", R, Rf) - 1.0) / 2.0
             similar = np.arccos(np.clip(cos, -1.0, 1.0)) < self.angle
             # A parallel-jaw grasp turned 180° about its approach axis is the same grasp.
-            cos_flip = (np.einsum("kij,ij->k", R, Rf @ np.diag([-1.0, -1.0, 1.0])) - 1.0) / 2.0
+            cos_flip = (np.einsum("kij,ij->k", R, Rf @ JAW_FLIP) - 1.0) / 2.0
             similar |= np.arccos(np.clip(cos_flip, -1.0, 1.0)) < self.angle
             ok &= ~(near & similar)
         return ok if ok.any() else np.ones(len(proposals), dtype=bool)
@@ -106,30 +107,3 @@ class OraclePolicy(TopScorePolicy):
 
     def preferred(self, proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
         return np.isin(proposals.object_ids, np.asarray(info["target_indices"], dtype=np.int64))
-
-
-POLICIES = {"random": RandomPolicy, "top_score": TopScorePolicy, "oracle": OraclePolicy}
-LEARNED_POLICIES = ("a2",)  # the A²-style alignment policy (policies.alignment); one network, both phases
-POLICY_NAMES = tuple(sorted(POLICIES)) + LEARNED_POLICIES
-
-
-def make_policy(name: str, seed: int | None = None, checkpoint: str | None = None):
-    """Build a policy by name (``random``, ``top_score``, ``oracle``, ``a2``) for every task: a
-    :class:`policies.place.PhasePolicy` whose grasp half acts in grasp phases and place half in place phases.
-
-    ``checkpoint`` (``a2`` only): an alignment-policy checkpoint other than the shipped one.
-    """
-    from policies.place import PLACE_POLICIES, PhasePolicy
-
-    if name == "a2":
-        from policies.alignment.policy import AlignmentPolicy
-
-        learned = AlignmentPolicy(checkpoint, seed=seed)
-        return PhasePolicy(learned, learned)
-    if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICY_NAMES)}")
-
-    def build(table):
-        return table[name](seed) if name == "random" else table[name]()
-
-    return PhasePolicy(build(POLICIES), build(PLACE_POLICIES))

@@ -8,7 +8,7 @@ import numpy as np
 
 from graspenvs.grasp_set import GraspSet
 from graspenvs.place_set import KIND_IN, KIND_NEAR
-from policies.heuristic import RandomPolicy, TopScorePolicy
+from policies.heuristic import TopScorePolicy
 
 
 class OraclePlacePolicy(TopScorePolicy):
@@ -57,5 +57,3 @@ class PhasePolicy:
         half = self.place if info.get("phase", "grasp") == "place" else self.grasp
         return half.act(obs, proposals, info)
 
-
-PLACE_POLICIES = {"random": RandomPolicy, "top_score": TopScorePolicy, "oracle": OraclePlacePolicy}

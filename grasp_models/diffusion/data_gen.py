@@ -27,8 +27,8 @@ Run::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
-import multiprocessing as mp
 import time
 from pathlib import Path
 
@@ -204,12 +204,23 @@ def write_scenes(out: str | Path, seeds: list[int], wid: int, make) -> list[dict
     return stats
 
 
-def map_workers(worker, jobs: list) -> list:
-    """``worker`` over ``jobs``, flattened: in this process for one job, else one process per job."""
+def map_workers(worker, jobs: list, processes: int | None = None) -> list:
+    """``worker`` (a top-level function of one job tuple → list of per-scene rows) over ``jobs``, flattened:
+    in this process for one job, else ``processes`` (default: one per job) worker processes through
+    :class:`eval.executor.LocalProcessExecutor`
+    (the evaluation's executor: a failing job raises ``JobError`` naming its worker, Ctrl-C cancels the
+    rest; scene files already written stay, and a re-run skips them)."""
     if len(jobs) == 1:
         return list(worker(jobs[0]))
-    with mp.get_context("forkserver").Pool(len(jobs)) as pool:
-        return [s for part in pool.map(worker, jobs) for s in part]
+    from eval.executor import Job, LocalProcessExecutor
+
+    todo = [Job(f"job {i} (worker {j[0]})", {"args": j}) for i, j in enumerate(jobs)]
+    parts = LocalProcessExecutor(processes or len(jobs)).map_unordered(functools.partial(_run_worker, worker), todo)
+    return [s for part in parts for s in part["stats"]]
+
+
+def _run_worker(worker, job) -> dict:
+    return {"stats": list(worker(job.payload["args"]))}
 
 
 def summarise(stats: list[dict], wall_s: float | None, **extra) -> dict:

@@ -279,7 +279,7 @@ class DiffusionProposer:
                     continue
                 sel = ok[ci]
                 zd = z[sel] + np.float32(d)  # moving the TCP back by d raises every point's local z by d
-                hit = self.hand._mask(x[sel], y[sel], zd, w_pair[sel])
+                hit = self.hand.hits(x[sel], y[sel], zd, w_pair[sel])
                 hit_c = np.bincount(ci[sel][hit], minlength=c) > 0
                 supp = between[sel] & (zd >= PAD_Z_MIN) & (zd <= PAD_Z_MAX)
                 n_in = np.bincount(ci[sel][supp], minlength=c)

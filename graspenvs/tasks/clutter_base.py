@@ -25,6 +25,7 @@ from graspenvs.actors import build_object
 from graspenvs.grasp_primitive import pose_action_space
 from graspenvs.motion import ArmPlanner, JointDrives
 from graspenvs.objects import load_catalogue
+from graspenvs.relations import OFF_TABLE_Z
 from graspenvs.scene import ClutterScene
 
 # Robot joint configurations (7 arm joints + 2 fingers, radians / metres).
@@ -331,7 +332,7 @@ class ClutterTableEnv(BaseEnv):
         out = []
         for i in self.on_table():
             p = self.objects[i].pose.p[0].numpy()
-            if p[2] < -0.02 or np.linalg.norm(p[:2] - c) > self.on_table_max_dist:
+            if p[2] < OFF_TABLE_Z or np.linalg.norm(p[:2] - c) > self.on_table_max_dist:
                 out.append(i)
         return out
 

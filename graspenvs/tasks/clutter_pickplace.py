@@ -24,6 +24,7 @@ import torch
 
 from graspenvs.language import join_pickplace_instruction, make_pick_instruction
 from graspenvs.objects import load_catalogue
+from graspenvs.relations import OFF_TABLE_Z
 from graspenvs.scene import ClutterScene
 from graspenvs.tasks.clutter_pick import ClutterPickEnv
 from graspenvs.tasks.placing import PlacingMixin, can_support
@@ -99,7 +100,7 @@ class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
             c = np.asarray(self.grasp_zone_center if grasp_zone else self.place_zone_center)
             p = self.objects[i].pose.p[0].numpy()
             crossed = p[1] > y_line if grasp_zone else p[1] < y_line + 0.02
-            if p[2] < -0.02 or crossed or np.linalg.norm(p[:2] - c) > self.zone_max_dist:
+            if p[2] < OFF_TABLE_Z or crossed or np.linalg.norm(p[:2] - c) > self.zone_max_dist:
                 out.append(i)
         return out
 

@@ -14,14 +14,14 @@ import sapien
 import torch
 
 from graspenvs.grasp_primitive import GraspAction, execute_grasp
-from graspenvs.grasp_set import frame_from_axes
+from graspenvs.grasp_set import JAW_FLIP, frame_from_axes
 from graspenvs.language import make_place_instruction
 from graspenvs.place_primitive import PlaceOutcome, execute_place, parse_place_action
 from graspenvs.relations import RelationVerdict, judge_relation, relation_region
 from graspenvs.scene import ClutterScene
 from graspenvs.tasks.clutter_base import PARK_QPOS
 
-# Objects that roll (PhysX has no rolling friction, platform-notes): never held for a place task and
+# Objects that roll (PhysX has no rolling friction, docs/platform.md): never held for a place task and
 # never asked to carry another object.
 ROLLING_GEOMETRIES = ("ellipsoid", "hull_spheres")
 # A hollow tapered shell (the party hat, 20 g) slides up out of a top-down pinch: never held.
@@ -110,7 +110,7 @@ class PlacingMixin:
         hold = np.array([cx + HOLD_TCP_OFFSET[0], cy + HOLD_TCP_OFFSET[1], HOLD_TCP_OFFSET[2]])
         q_hold = self.planner.ik(hold, grasp.rotation, self.agent.robot.get_qpos())
         if q_hold is None:  # the 180° twin that plan_grasp may have used
-            q_hold = self.planner.ik(hold, grasp.rotation @ np.diag([-1.0, -1.0, 1.0]), self.agent.robot.get_qpos())
+            q_hold = self.planner.ik(hold, grasp.rotation @ JAW_FLIP, self.agent.robot.get_qpos())
         if q_hold is not None:
             q0 = self.agent.robot.get_qpos()[0, :7].clone()
             for s in np.linspace(0.0, 1.0, 13)[1:]:

@@ -120,6 +120,13 @@ class AlignmentNet(nn.Module):
     # -------------------------------------------------------------- forward
     def forward(self, proposals: torch.Tensor, proposal_mask: torch.Tensor, points: torch.Tensor,
                 point_mask: torch.Tensor, instruction: torch.Tensor, colour: torch.Tensor) -> torch.Tensor:
+        hidden = self.candidate_hidden(proposals, proposal_mask, points, point_mask, instruction, colour)
+        return self.out(hidden).squeeze(-1).masked_fill(proposal_mask < 0.5, float("-inf"))
+
+    def candidate_hidden(self, proposals: torch.Tensor, proposal_mask: torch.Tensor, points: torch.Tensor,
+                         point_mask: torch.Tensor, instruction: torch.Tensor, colour: torch.Tensor) -> torch.Tensor:
+        """(B, K, 3·dim): each candidate's [attention output, candidate embedding, t] — the input of
+        the logit MLP (steps 1–3 of the module docstring; the RL critic pools it)."""
         b, kc, _ = proposals.shape
         t = self.text(instruction)                                          # (B, d)
         f = self.point_features(points, point_mask)                         # (B, M, d)
@@ -136,5 +143,4 @@ class AlignmentNet(nn.Module):
         logits = logits.masked_fill(point_mask[:, None, None, :] < 0.5, float("-inf"))
         attn = torch.softmax(logits, dim=-1).nan_to_num(0.0)
         o = (attn @ values).transpose(1, 2).reshape(b, kc, self.dim)
-        score = self.out(torch.cat([o, c, t[:, None].expand(-1, kc, -1)], dim=-1)).squeeze(-1)
-        return score.masked_fill(proposal_mask < 0.5, float("-inf"))
+        return torch.cat([o, c, t[:, None].expand(-1, kc, -1)], dim=-1)

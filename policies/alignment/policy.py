@@ -31,12 +31,15 @@ class AlignmentPolicy:
         seed: rng seed for the point sampling (``reset(seed)`` reseeds).
         threads: torch threads used during ``act`` (1 is fastest for one decision and leaves the other
             core to the simulator); None keeps torch's setting.
+        name: the policy's name in records (``a2`` = behaviour-cloned; ``ppo`` = trained by PPO).
     """
 
     name = "a2"
     privileged = False
 
-    def __init__(self, checkpoint: str | Path | None = None, seed: int | None = None, threads: int | None = 1):
+    def __init__(self, checkpoint: str | Path | None = None, seed: int | None = None, threads: int | None = 1,
+                 name: str = "a2"):
+        self.name = name
         self.net, self.config, self.meta = load_checkpoint(checkpoint)
         self.num_points = int(self.config["num_points"])
         self.threads = threads

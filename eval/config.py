@@ -1,0 +1,65 @@
+"""One evaluation run's settings, typed: what ``graspenvs-eval`` parses, the matrix builds per cell,
+and ``policies.rl.train`` builds for its held-out evaluation — all call :func:`eval.cli.run_eval` with it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from grasp_models.registry import PROPOSER_NAMES
+from graspenvs.cases import ENV_IDS
+from policies.registry import LEARNED_POLICIES, POLICY_NAMES
+
+BENCHMARK_SEED = 1234       # A²'s seed; run r of a case uses seed BENCHMARK_SEED + r
+DEFAULT_CAMERA_SIZE = 128   # pixels, camera width = height
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Settings of one evaluation run (the CLI flags of the same names; see ``graspenvs-eval --help``).
+
+    ``episodes`` None = the benchmark cases (``runs`` per case, ``max_cases`` first cases), else that
+    many fresh scenes with seeds ``seed``, ``seed + 1``, …; ``num_objects`` None = the benchmark's
+    objects per scene for the task and split; ``checkpoint`` only for the learned policies;
+    ``executor`` ``"local"`` (``workers`` processes) or ``"ray"`` (``address`` None = a local Ray with
+    ``workers`` CPUs, else the cluster there; :func:`eval.executor.make_executor`).
+    Invalid settings raise ``ValueError`` naming the field.
+    """
+
+    out: str
+    task: str = "pick"
+    split: str = "seen"
+    policy: str = "oracle"
+    proposer: str = "antipodal"
+    checkpoint: str | None = None
+    runs: int = 15
+    max_cases: int | None = None
+    episodes: int | None = None
+    num_objects: int | None = None
+    seed: int = BENCHMARK_SEED
+    camera_size: int = DEFAULT_CAMERA_SIZE
+    workers: int = 1
+    executor: str = "local"
+    address: str | None = None
+    record: str | None = None
+    video: str | None = None
+    video_size: int = 320
+
+    def __post_init__(self) -> None:
+        for name, allowed in (("task", sorted(ENV_IDS)), ("split", ["seen", "unseen"]),
+                              ("policy", list(POLICY_NAMES)), ("proposer", list(PROPOSER_NAMES))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        for name in ("runs", "workers", "camera_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        for name in ("episodes", "max_cases", "num_objects"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise ValueError(f"{name.replace('_', '-')} must be >= 1 when given, got {getattr(self, name)}")
+        if self.video_size < 64 or self.video_size % 16:
+            raise ValueError(f"video-size must be a multiple of 16 and >= 64 (H.264 blocks), got {self.video_size}")
+        if self.executor not in ("local", "ray"):
+            raise ValueError(f"executor must be 'local' or 'ray', got {self.executor!r}")
+        if self.address is not None and self.executor != "ray":
+            raise ValueError("address is for the Ray executor (--executor ray)")
+        if self.checkpoint is not None and self.policy not in LEARNED_POLICIES:
+            raise ValueError(f"checkpoint is for the learned policies {list(LEARNED_POLICIES)}, not {self.policy!r}")

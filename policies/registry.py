@@ -1,0 +1,47 @@
+"""Policies by name, for the CLI, the rollout workers, the matrix and the benches.
+
+| name | grasp phases | place phases |
+|---|---|---|
+| ``random`` | uniform over the proposals (seeded) | uniform over the place candidates |
+| ``top_score`` | highest proposer score, skipping grasps that failed | highest candidate score |
+| ``oracle`` (privileged) | best-scored grasp on an acceptable target | best candidate of the relation's kind on a reference |
+| ``a2`` | the A²-style alignment network, behaviour-cloned (``policies/checkpoints/alignment_v1.pt``) | the same network |
+| ``ppo`` | the same network trained by PPO on the ``Discrete(K)`` wrapper (``policies/checkpoints/ppo_v1.pt``) | the same network |
+"""
+
+from __future__ import annotations
+
+from policies.heuristic import OraclePolicy, RandomPolicy, TopScorePolicy
+from policies.place import OraclePlacePolicy, PhasePolicy
+
+GRASP_POLICIES = {"random": RandomPolicy, "top_score": TopScorePolicy, "oracle": OraclePolicy}
+PLACE_POLICIES = {"random": RandomPolicy, "top_score": TopScorePolicy, "oracle": OraclePlacePolicy}
+# Learned policies: one alignment network for both phases. ``a2``: trained by behaviour cloning
+# (policies.alignment.train); ``ppo``: the same network trained / fine-tuned by PPO (policies.rl.train).
+LEARNED_POLICIES = ("a2", "ppo")
+POLICY_NAMES = tuple(sorted(GRASP_POLICIES)) + LEARNED_POLICIES
+
+
+def make_policy(name: str, seed: int | None = None, checkpoint: str | None = None) -> PhasePolicy:
+    """Build a policy by name (see the module table) for every task: a :class:`policies.place.PhasePolicy`
+    whose grasp half acts in grasp phases and place half in place phases.
+
+    ``checkpoint`` (learned policies only): an alignment-network checkpoint other than the shipped one
+    of that name (``a2``: ``alignment_v1.pt``; ``ppo``: ``ppo_v1.pt``, or a PPO run's ``policy.pt``).
+    """
+    if name in LEARNED_POLICIES:
+        from policies.alignment.policy import AlignmentPolicy
+        from policies.rl.checkpoint import DEFAULT_PPO_CHECKPOINT
+
+        default = None if name == "a2" else DEFAULT_PPO_CHECKPOINT
+        learned = AlignmentPolicy(checkpoint or default, seed=seed, name=name)
+        return PhasePolicy(learned, learned)
+    if checkpoint is not None:
+        raise ValueError(f"policy {name!r} takes no checkpoint (only {list(LEARNED_POLICIES)} do)")
+    if name not in GRASP_POLICIES:
+        raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICY_NAMES)}")
+
+    def build(table):
+        return table[name](seed) if name == "random" else table[name]()
+
+    return PhasePolicy(build(GRASP_POLICIES), build(PLACE_POLICIES))
