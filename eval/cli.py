@@ -157,7 +157,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--split", choices=["seen", "unseen"], default="seen")
     p.add_argument("--policy", choices=list(POLICY_NAMES), default="oracle",
                    help="a2 = the A²-style learned alignment policy (policies/checkpoints/alignment_v1.pt); "
-                        "ppo = the same network trained by PPO (policies/checkpoints/ppo_v1.pt)")
+                        "ppo = the same network trained by PPO (needs --checkpoint RUN/policy.pt)")
     p.add_argument("--checkpoint", default=None,
                    help="a2 / ppo only: another alignment-network checkpoint (e.g. a PPO run's policy.pt)")
     p.add_argument("--proposer", choices=list(PROPOSER_NAMES), default="antipodal",

@@ -61,5 +61,7 @@ class EvalConfig:
             raise ValueError(f"executor must be 'local' or 'ray', got {self.executor!r}")
         if self.address is not None and self.executor != "ray":
             raise ValueError("address is for the Ray executor (--executor ray)")
+        if self.policy == "ppo" and self.checkpoint is None:
+            raise ValueError("checkpoint is required for policy 'ppo': a PPO run's RUN/policy.pt (python -m policies.rl.train)")
         if self.checkpoint is not None and self.policy not in LEARNED_POLICIES:
             raise ValueError(f"checkpoint is for the learned policies {list(LEARNED_POLICIES)}, not {self.policy!r}")

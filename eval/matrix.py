@@ -56,7 +56,9 @@ def matrix_cli(argv: list[str]) -> int:
     ap.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     ap.add_argument("--splits", nargs="+", choices=SPLITS, default=list(SPLITS))
     ap.add_argument("--policies", nargs="+", choices=list(POLICY_NAMES), default=list(MATRIX_POLICIES),
-                    help="default: the A² Table-4 rows; ppo (the PPO-trained network) on request")
+                    help="default: the A² Table-4 rows; ppo (a PPO-trained network, with --ppo-checkpoint) on request")
+    ap.add_argument("--ppo-checkpoint", default=None, metavar="FILE",
+                    help="the policy.pt of a policies.rl.train run, for the ppo rows")
     ap.add_argument("--proposers", nargs="+", choices=list(PROPOSER_NAMES), default=list(PROPOSERS))
     a = ap.parse_args(argv)
     if a.runs < 1 or a.workers < 1:
@@ -69,7 +71,8 @@ def matrix_cli(argv: list[str]) -> int:
         try:
             run_eval(EvalConfig(out=str(out / name), task=task, split=split, policy=policy, proposer=proposer,
                                 runs=a.runs, max_cases=a.max_cases, workers=a.workers,
-                                executor=a.executor, address=a.address))
+                                executor=a.executor, address=a.address,
+                                checkpoint=a.ppo_checkpoint if policy == "ppo" else None))
         except KeyboardInterrupt:
             print(f"\ninterrupted: finished cells and episodes are kept in {out}; re-run the same command "
                   "to resume", file=sys.stderr)

@@ -6,7 +6,7 @@
 | ``top_score`` | highest proposer score, skipping grasps that failed | highest candidate score |
 | ``oracle`` (privileged) | best-scored grasp on an acceptable target | best candidate of the relation's kind on a reference |
 | ``a2`` | the A²-style alignment network, behaviour-cloned (``policies/checkpoints/alignment_v1.pt``) | the same network |
-| ``ppo`` | the same network trained by PPO on the ``Discrete(K)`` wrapper (``policies/checkpoints/ppo_v1.pt``) | the same network |
+| ``ppo`` | the same network trained by PPO on the ``Discrete(K)`` wrapper (a run's ``policy.pt``, passed as ``checkpoint``: none ships, since no PPO run here beats the behaviour-cloned ``a2``) | the same network |
 """
 
 from __future__ import annotations
@@ -26,15 +26,16 @@ def make_policy(name: str, seed: int | None = None, checkpoint: str | None = Non
     """Build a policy by name (see the module table) for every task: a :class:`policies.place.PhasePolicy`
     whose grasp half acts in grasp phases and place half in place phases.
 
-    ``checkpoint`` (learned policies only): an alignment-network checkpoint other than the shipped one
-    of that name (``a2``: ``alignment_v1.pt``; ``ppo``: ``ppo_v1.pt``, or a PPO run's ``policy.pt``).
+    ``checkpoint`` (learned policies only): ``a2``: an alignment-network checkpoint other than the
+    shipped ``alignment_v1.pt``; ``ppo`` (required): a PPO run's ``policy.pt`` (``policies.rl.train``).
     """
+    if name == "ppo" and checkpoint is None:
+        raise ValueError("policy 'ppo' needs a checkpoint: train one with `python -m policies.rl.train` and pass "
+                         "its RUN/policy.pt (graspenvs-eval --policy ppo --checkpoint RUN/policy.pt)")
     if name in LEARNED_POLICIES:
         from policies.alignment.policy import AlignmentPolicy
-        from policies.rl.checkpoint import DEFAULT_PPO_CHECKPOINT
 
-        default = None if name == "a2" else DEFAULT_PPO_CHECKPOINT
-        learned = AlignmentPolicy(checkpoint or default, seed=seed, name=name)
+        learned = AlignmentPolicy(checkpoint, seed=seed, name=name)
         return PhasePolicy(learned, learned)
     if checkpoint is not None:
         raise ValueError(f"policy {name!r} takes no checkpoint (only {list(LEARNED_POLICIES)} do)")

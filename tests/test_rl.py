@@ -119,6 +119,8 @@ def test_failed_grasp_memory_judges_each_choice_once():
 
 
 def test_learned_policy_names_and_checkpoint_errors(tmp_path):
+    with pytest.raises(ValueError, match="'ppo' needs a checkpoint"):
+        make_policy("ppo")
     with pytest.raises(ValueError, match="takes no checkpoint"):
         make_policy("random", checkpoint=str(tmp_path / "x.pt"))
     from eval.cli import main as eval_main

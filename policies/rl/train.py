@@ -26,7 +26,8 @@ overwrite each other): ``hyperparameters.json``, ``learning_curve.csv`` (one row
 episode), ``evaluation.json`` (held-out success rate and planning steps of the agent and every
 baseline), ``learning_curve.png`` (training success and planning steps against env steps, the
 held-out levels as lines), ``policy.pt`` (the actor, loadable by ``--policy ppo --checkpoint``) and
-``ppo_model.zip`` (the whole SB3 model, to continue training).
+``ppo_model.zip`` (the whole SB3 model, to continue training). No PPO checkpoint ships: no run here
+has beaten the behaviour-cloned ``a2`` (README, Results).
 
 Run (2-core CPU, ≈ 0.3 s per env step with 2 workers)::
 
