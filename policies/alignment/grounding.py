@@ -128,6 +128,13 @@ def colour_match(rgb: np.ndarray, mask: np.ndarray, text: str) -> np.ndarray:
                            torch.ones(())).numpy()
 
 
+def grounded_text(text: str, points: np.ndarray, point_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What the alignment network reads of an instruction clause: its seen-sentence projection (384,)
+    float32 and the colour match (M, 2) of ``points`` (M, 6: xyz + rgb 0–1) under ``point_mask`` (M,)."""
+    return (np.array(seen_projection().project(text), dtype=np.float32),
+            colour_match(points[:, 3:], point_mask, text))
+
+
 def without_colour_words(text: str) -> str:
     """``text`` with its colour carried by the colour match only: a place clause gets the neutral
     reference ("put it near the blue mug" → "put it near the object"); any other text loses its first

@@ -121,7 +121,11 @@ class AlignmentNet(nn.Module):
     def forward(self, proposals: torch.Tensor, proposal_mask: torch.Tensor, points: torch.Tensor,
                 point_mask: torch.Tensor, instruction: torch.Tensor, colour: torch.Tensor) -> torch.Tensor:
         hidden = self.candidate_hidden(proposals, proposal_mask, points, point_mask, instruction, colour)
-        return self.out(hidden).squeeze(-1).masked_fill(proposal_mask < 0.5, float("-inf"))
+        return self.logits(hidden, proposal_mask)
+
+    def logits(self, hidden: torch.Tensor, proposal_mask: torch.Tensor, masked: float = float("-inf")) -> torch.Tensor:
+        """(B, K) logits from :meth:`candidate_hidden`'s output; ``masked`` where the mask is 0."""
+        return self.out(hidden).squeeze(-1).masked_fill(proposal_mask < 0.5, masked)
 
     def candidate_hidden(self, proposals: torch.Tensor, proposal_mask: torch.Tensor, points: torch.Tensor,
                          point_mask: torch.Tensor, instruction: torch.Tensor, colour: torch.Tensor) -> torch.Tensor:

@@ -12,7 +12,7 @@ from graspenvs.grasp_set import GraspSet
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposals import proposal_features, sample_scene_points
 from policies.alignment.checkpoint import load_checkpoint
-from policies.alignment.grounding import colour_match, seen_projection
+from policies.alignment.grounding import grounded_text
 from policies.heuristic import FailedGraspMemory
 
 
@@ -61,10 +61,10 @@ class AlignmentPolicy:
         """
         points, point_mask = sample_scene_points(obs, self.num_points, self.rng)
         text = instruction_for_phase(obs["instruction"], phase)
+        instruction, colour = grounded_text(text, points, point_mask)
         x = [torch.from_numpy(proposal_features(proposals))[None], torch.ones(1, len(proposals)),
              torch.from_numpy(points)[None], torch.from_numpy(point_mask)[None],
-             torch.from_numpy(np.array(seen_projection().project(text)))[None],
-             torch.from_numpy(colour_match(points[:, 3:], point_mask, text))[None]]
+             torch.from_numpy(instruction)[None], torch.from_numpy(colour)[None]]
         prev = torch.get_num_threads()
         if self.threads is not None:
             torch.set_num_threads(self.threads)

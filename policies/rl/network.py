@@ -52,7 +52,7 @@ class ProposalSetExtractor(BaseFeaturesExtractor):
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         mask = obs["proposal_mask"]
         hidden = self.net.candidate_hidden(*(obs[k] for k in OBS_KEYS))           # (B, K, 3d)
-        logits = self.net.out(hidden).squeeze(-1).masked_fill(mask < 0.5, MASKED_LOGIT)
+        logits = self.net.logits(hidden, mask, MASKED_LOGIT)
         w = mask[..., None]
         mean = (hidden * w).sum(1) / w.sum(1).clamp_min(1.0)
         peak = hidden.masked_fill(w < 0.5, -1e4).max(1).values

@@ -25,7 +25,7 @@ from gymnasium import spaces
 
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposal_wrapper import ProposalActionWrapper
-from policies.alignment.grounding import COLOUR_FEATURES, colour_match, seen_projection
+from policies.alignment.grounding import COLOUR_FEATURES, grounded_text
 from policies.heuristic import FailedGraspMemory
 
 
@@ -42,18 +42,12 @@ class GroundedProposals(gym.Wrapper):
         self.memory = FailedGraspMemory()
         self._mask = np.zeros(env.num_proposals, dtype=bool)
 
-    @property
-    def proposals(self):
-        """The proposals behind the current observation's rows (the wrapped env's)."""
-        return self.env.proposals
-
     def _ground(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         base: ProposalActionWrapper = self.env
         phase = base.last_info.get("phase", "grasp")
         text = instruction_for_phase(base.last_obs["instruction"], phase)
         obs = dict(obs)
-        obs["instruction"] = np.array(seen_projection().project(text), dtype=np.float32)
-        obs["colour"] = colour_match(obs["points"][:, 3:], obs["point_mask"], text)
+        obs["instruction"], obs["colour"] = grounded_text(text, obs["points"], obs["point_mask"])
         mask = obs["proposal_mask"] > 0
         if phase != "place" and mask.any():
             mask[: len(base.proposals)] &= self.memory.allowed(base.proposals)

@@ -271,11 +271,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     venv.close()
     model.save(run / "ppo_model.zip")
     from policies.alignment.checkpoint import save_checkpoint
+    from policies.alignment.grounding import TEXT_FEATURES
 
     net = model.policy.actor_net
     save_checkpoint(run / "policy.pt", net,
                     {"dim": net.dim, "heads": net.heads, "neighbours": net.neighbours, "num_points": args.num_points,
-                     "text_features": _text_features()},
+                     "text_features": TEXT_FEATURES},
                     {"trainer": "policies.rl.train (MaskablePPO)", "init": args.init, "env_steps": int(model.num_timesteps),
                      "episodes": len(rows), "train_time_s": round(train_s, 1), "run": name})
     with open(run / "learning_curve.csv", "w", newline="") as f:
@@ -305,12 +306,6 @@ def finish(args: argparse.Namespace, run: Path, rows: list[dict], train_s: float
     print(json.dumps(summary, indent=2))
     print(f"wrote {run}/: hyperparameters.json learning_curve.csv learning_curve.png evaluation.json policy.pt ppo_model.zip")
     return summary
-
-
-def _text_features() -> str:
-    from policies.alignment.grounding import TEXT_FEATURES
-
-    return TEXT_FEATURES
 
 
 if __name__ == "__main__":
