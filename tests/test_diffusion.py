@@ -204,3 +204,34 @@ def test_candidate_perturbations_and_random_grasps_are_valid():
     assert np.all((pert.widths >= 0.01) & (pert.widths <= 0.08))
     moved = np.linalg.norm(pert.positions - rnd.positions, axis=1)
     assert 0.005 < np.median(moved) < 0.03  # N(0, 1 cm) per axis → median norm ≈ 1.5 cm
+
+
+def _flat_cross_cloud(arm_length: float = 0.07, arm_width: float = 0.023, height: float = 0.022,
+                      step: float = 0.002) -> np.ndarray:
+    """Surface points of a flat plus-shaped block centred on the origin (the unseen teal cross block)."""
+    g = np.arange(-arm_length / 2, arm_length / 2 + 1e-9, step)
+    xx, yy = np.meshgrid(g, g)
+    on = (np.abs(xx) <= arm_width / 2) | (np.abs(yy) <= arm_width / 2)
+    top = np.stack([xx[on], yy[on], np.full(on.sum(), height)], 1)
+    sides = [np.stack([xx[on], yy[on], np.full(on.sum(), z)], 1) for z in np.arange(step, height, 3 * step)]
+    return np.concatenate([top, *sides])
+
+
+def test_opening_fallback_finds_the_whole_object_grasp_on_a_flat_cross():
+    """A top-down grasp across the cross's centre, sampled 5 cm open: re-centred and closed onto the
+    points between its pads it is 6 cm open and a finger lands on the arm (3.5 cm from the centre);
+    tried again from the widest opening it straddles the whole arm and passes."""
+    from grasp_models.diffusion.proposer import DiffusionProposer
+    from graspenvs.grasp_set import frame_from_axes
+
+    prop = DiffusionProposer(num_grasps=8)
+    pts = _flat_cross_cloud() + np.array([0.05, 0.0, 0.0])
+    pos = np.array([[0.05, 0.0, 0.014]])
+    rot = frame_from_axes(np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))[None]
+    keep, _, _ = prop._filter(pts, pos, rot, np.array([0.05]), np.array([1.0]), open_fallback=False)
+    assert len(keep) == 0
+    keep, p, w = prop._filter(pts, pos, rot, np.array([0.05]), np.array([1.0]), open_fallback=True)
+    assert list(keep) == [0]
+    assert w[0] >= 0.075 and abs(p[0, 0] - 0.05) < 0.003  # opened to the arm's 7 cm + margin, centred on it
+    with pytest.raises(ValueError, match="open_fallback"):
+        DiffusionProposer(open_fallback="sometimes")
