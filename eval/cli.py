@@ -35,10 +35,10 @@ from eval.metrics import summarise
 from eval.records import EpisodeLog, write_summary
 from eval.rollout import EpisodeSpec, run_job
 from eval.table import print_results
-from grasp_models.registry import PROPOSER_NAMES
+from grasp_models.registry import proposer_names
 from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE
 from graspenvs.objects import load_catalogue
-from policies.registry import POLICY_NAMES
+from policies.registry import policy_names
 
 
 def _episode_specs(args: EvalConfig) -> list[EpisodeSpec]:
@@ -155,13 +155,17 @@ def _parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", choices=sorted(ENV_IDS), default="pick")
     p.add_argument("--split", choices=["seen", "unseen"], default="seen")
-    p.add_argument("--policy", choices=list(POLICY_NAMES), default="oracle",
-                   help="a2 = the A²-style learned alignment policy (policies/checkpoints/alignment_v1.pt); "
-                        "ppo = the same network trained by PPO (needs --checkpoint RUN/policy.pt)")
+    p.add_argument("--policy", default="oracle",
+                   help=f"one of {', '.join(policy_names())}, or a plug-in 'package.module:factory' / entry point "
+                        "of group graspenvs.policies; a2 = the A²-style learned alignment policy "
+                        "(policies/checkpoints/alignment_v1.pt); ppo = the same network trained by PPO (needs "
+                        "--checkpoint RUN/policy.pt)")
     p.add_argument("--checkpoint", default=None,
-                   help="a2 / ppo only: another alignment-network checkpoint (e.g. a PPO run's policy.pt)")
-    p.add_argument("--proposer", choices=list(PROPOSER_NAMES), default="antipodal",
-                   help="grasp proposer (grasp_models/registry.py): diffusion = diffusion samples → constraint filter → "
+                   help="a2 / ppo / plug-in policies only: another alignment-network checkpoint (e.g. a PPO run's "
+                        "policy.pt), or the file a plug-in policy's factory gets as checkpoint=")
+    p.add_argument("--proposer", default="antipodal",
+                   help=f"grasp proposer: one of {', '.join(proposer_names())} (grasp_models/registry.py), or a "
+                        "plug-in 'package.module:factory' / entry point of group graspenvs.proposers; diffusion = diffusion samples → constraint filter → "
                         "genetic refinement → learned evaluator; diffusion-raw = the diffusion model alone; "
                         "antipodal+eval = antipodal samples through the same post-process")
     p.add_argument("--runs", type=int, default=15, help="runs per benchmark case (A²: 15)")

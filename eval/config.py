@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from grasp_models.registry import PROPOSER_NAMES
+from grasp_models.registry import resolve_proposer
 from graspenvs.cases import ENV_IDS
-from policies.registry import LEARNED_POLICIES, POLICY_NAMES
+from policies.registry import LEARNED_POLICIES, resolve_policy
 
 BENCHMARK_SEED = 1234       # A²'s seed; run r of a case uses seed BENCHMARK_SEED + r
 DEFAULT_CAMERA_SIZE = 128   # pixels, camera width = height
@@ -21,7 +21,9 @@ class EvalConfig:
     many fresh scenes with seeds ``seed``, ``seed + 1``, …; ``num_objects`` None = the benchmark's
     objects per scene for the task and split; ``checkpoint`` only for the learned policies;
     ``executor`` ``"local"`` (``workers`` processes) or ``"ray"`` (``address`` None = a local Ray with
-    ``workers`` CPUs, else the cluster there; :func:`eval.executor.make_executor`).
+    ``workers`` CPUs, else the cluster there; :func:`eval.executor.make_executor`). ``policy`` and
+    ``proposer`` are registry names or plug-ins (``"package.module:factory"`` or an entry-point name,
+    :mod:`graspenvs.plugins`); a plug-in policy gets ``checkpoint`` if one is given.
     Invalid settings raise ``ValueError`` naming the field.
     """
 
@@ -45,10 +47,13 @@ class EvalConfig:
     video_size: int = 320
 
     def __post_init__(self) -> None:
-        for name, allowed in (("task", sorted(ENV_IDS)), ("split", ["seen", "unseen"]),
-                              ("policy", list(POLICY_NAMES)), ("proposer", list(PROPOSER_NAMES))):
+        for name, allowed in (("task", sorted(ENV_IDS)), ("split", ["seen", "unseen"])):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        # Built-in names, import paths ("pkg.module:factory") or entry points; a plug-in is imported here
+        # so that a typo fails before any worker starts.
+        plugin_policy = resolve_policy(self.policy) is not None
+        resolve_proposer(self.proposer)
         for name in ("runs", "workers", "camera_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
@@ -63,5 +68,5 @@ class EvalConfig:
             raise ValueError("address is for the Ray executor (--executor ray)")
         if self.policy == "ppo" and self.checkpoint is None:
             raise ValueError("checkpoint is required for policy 'ppo': a PPO run's RUN/policy.pt (python -m policies.rl.train)")
-        if self.checkpoint is not None and self.policy not in LEARNED_POLICIES:
+        if self.checkpoint is not None and self.policy not in LEARNED_POLICIES and not plugin_policy:
             raise ValueError(f"checkpoint is for the learned policies {list(LEARNED_POLICIES)}, not {self.policy!r}")

@@ -19,14 +19,19 @@ import time
 from pathlib import Path
 
 from eval.table import print_table4, table4_markdown
-from grasp_models.registry import PROPOSER_NAMES
-from policies.registry import POLICY_NAMES
+from grasp_models.registry import proposer_names
+from policies.registry import policy_names
 
 TASKS = ("pick", "place", "pickplace")
 SPLITS = ("seen", "unseen")
 MATRIX_POLICIES = ("a2", "oracle", "top_score", "random")
 PROPOSERS = ("antipodal", "diffusion")  # default columns; any registry name may be asked for
 PLACE_CELL_PROPOSER = "antipodal"
+
+
+def _slug(name: str) -> str:
+    """A plug-in's import path as a folder-name part ("my_pkg.mod:make" → "my_pkg.mod-make")."""
+    return name.replace(":", "-").replace("/", "-")
 
 
 def cells(tasks, splits, policies, proposers) -> list[tuple[str, str, str, str, str]]:
@@ -36,7 +41,7 @@ def cells(tasks, splits, policies, proposers) -> list[tuple[str, str, str, str, 
     out = []
     for task, split, policy in itertools.product(tasks, splits, policies):
         for proposer in ((PLACE_CELL_PROPOSER,) if task == "place" else proposers):
-            name = f"{task}_{split}_{policy}_{'place' if task == 'place' else proposer}"
+            name = f"{task}_{split}_{_slug(policy)}_{'place' if task == 'place' else _slug(proposer)}"
             out.append((task, split, policy, proposer, name))
     return out
 
@@ -55,11 +60,13 @@ def matrix_cli(argv: list[str]) -> int:
     ap.add_argument("--address", default=None, help="as graspenvs-eval --address (Ray cluster)")
     ap.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     ap.add_argument("--splits", nargs="+", choices=SPLITS, default=list(SPLITS))
-    ap.add_argument("--policies", nargs="+", choices=list(POLICY_NAMES), default=list(MATRIX_POLICIES),
-                    help="default: the A² Table-4 rows; ppo (a PPO-trained network, with --ppo-checkpoint) on request")
+    ap.add_argument("--policies", nargs="+", default=list(MATRIX_POLICIES),
+                    help=f"default: the A² Table-4 rows; any of {', '.join(policy_names())} (ppo needs "
+                         "--ppo-checkpoint) or plug-ins 'package.module:factory'")
     ap.add_argument("--ppo-checkpoint", default=None, metavar="FILE",
                     help="the policy.pt of a policies.rl.train run, for the ppo rows")
-    ap.add_argument("--proposers", nargs="+", choices=list(PROPOSER_NAMES), default=list(PROPOSERS))
+    ap.add_argument("--proposers", nargs="+", default=list(PROPOSERS),
+                    help=f"any of {', '.join(proposer_names())} or plug-ins 'package.module:factory'")
     a = ap.parse_args(argv)
     if a.runs < 1 or a.workers < 1:
         raise SystemExit("--runs and --workers must be >= 1")

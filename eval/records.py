@@ -13,7 +13,10 @@ Episode record keys: ``key`` (unique per episode, e.g. ``"pick_seen_03/run07"``)
 ``run``, ``seed``, ``policy``, ``proposer``, ``success``, ``attempts`` (grasp attempts = planning
 steps; a place episode is 1), ``grasp_successes`` (attempts that lifted any object),
 ``objects_initial``, ``objects_removed``, ``termination`` (``"success"``, ``"max_attempts"``,
-``"targets_gone"``, ``"no_candidate"``, ...), ``wall_time_s``, ``instruction``, ``attempt_log``.
+``"targets_gone"``, ``"no_candidate"``, ...), ``outside_action_space`` (proposals dropped over the
+episode because their position lay outside the env's action box), ``wall_time_s``, ``instruction``,
+``attempt_log`` (one entry per attempt: phase, number of proposals and how many were dropped, the
+choice and its object, what was lifted, the failure reason, timings).
 """
 
 from __future__ import annotations
@@ -56,6 +59,7 @@ RECORD_KEYS = (
     "objects_initial",
     "objects_removed",
     "termination",
+    "outside_action_space",
     "wall_time_s",
     "instruction",
     "attempt_log",

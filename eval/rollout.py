@@ -14,6 +14,7 @@ import numpy as np
 
 from eval.executor import Job
 from eval.observer import EpisodeObserver, observer_from_config
+from grasp_models.grasp_ops import attribute_to_objects
 from graspenvs.proposals import propose_for_phase
 
 
@@ -47,13 +48,18 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
     rng = np.random.default_rng(spec.seed)
     attempt_log: list[dict[str, Any]] = []
     termination = ""
+    outside = 0  # proposals dropped for lying outside the action box, over the episode
     objects_initial = int(info["objects_initial"])
     if observer is not None:
         observer.on_reset(obs, info, spec)
     while True:
         t_prop = time.perf_counter()
         phase = info.get("phase", "grasp")
-        proposals = propose_for_phase(obs, info, proposer, place_proposer, rng, env.action_space)
+        counts: dict[str, int] = {}
+        proposals = propose_for_phase(obs, info, proposer, place_proposer, rng, env.action_space, counts)
+        if phase == "grasp":
+            proposals = attribute_to_objects(obs, proposals)
+        outside += counts["outside_action_space"]
         propose_s = time.perf_counter() - t_prop
         if len(proposals) == 0:
             termination = "no_candidate"
@@ -65,6 +71,7 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
             "phase": phase,
             "attempt": info["attempts"],
             "num_proposals": len(proposals),
+            "outside_action_space": counts["outside_action_space"],
             "chosen": int(choice),
             "chosen_object": int(proposals.object_ids[choice]),
             "lifted_object": info["lifted_object"],
@@ -94,6 +101,7 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
         "objects_initial": objects_initial,
         "objects_removed": int(info["objects_removed"]),
         "termination": termination,
+        "outside_action_space": outside,
         "wall_time_s": round(time.perf_counter() - t0, 3),
         "instruction": info["instruction"],
         "relation": info.get("relation"),

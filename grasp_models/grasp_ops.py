@@ -1,4 +1,5 @@
-"""Operations on sets of Panda grasps shared by the proposers: non-maximum suppression, object ids.
+"""Operations on sets of Panda grasps shared by the proposers: non-maximum suppression, object ids
+(and attribution of a plug-in's grasps to objects, for the rollout and the oracle).
 
 Grasps are world-frame positions (K, 3) m and rotations (K, 3, 3) (TCP +z approach, +y closing).
 """
@@ -8,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from grasp_models.panda_hand import between_pads, local_planes
+from graspenvs.grasp_set import GraspSet
 
 
 def grasp_nms(pos: np.ndarray, rot: np.ndarray, score: np.ndarray, k: int, distance: float,
@@ -77,3 +79,16 @@ def majority_object_ids(pts: np.ndarray, seg: np.ndarray | None, pos: np.ndarray
     has = counts.sum(axis=1) > 0
     out[has] = labels[np.argmax(counts[has], axis=1)]
     return out
+
+
+def attribute_to_objects(obs: dict, proposals: GraspSet) -> GraspSet:
+    """``proposals`` with ``object_ids`` filled from the observation's segmentation where the proposer
+    left all of them −1 (a plug-in that does not know objects): each grasp gets the majority object of
+    the valid cloud points between its pads (:func:`majority_object_ids`). Sets with any id, and
+    observations without a segmentation, come back unchanged."""
+    if len(proposals) == 0 or np.any(proposals.object_ids >= 0) or "segmentation" not in obs:
+        return proposals
+    valid = obs["valid"] > 0
+    ids = majority_object_ids(obs["points"][valid], np.asarray(obs["segmentation"][valid]), proposals.positions,
+                              proposals.rotations, proposals.widths)
+    return GraspSet(proposals.positions, proposals.quats_wxyz, proposals.widths, proposals.scores, ids)

@@ -6,11 +6,19 @@
 | ``diffusion-raw`` | the diffusion model alone, ranked by its own quality head (:class:`~grasp_models.diffusion.proposer.DiffusionProposer`) |
 | ``antipodal`` | the analytic antipodal sampler (:class:`~grasp_models.antipodal.AntipodalProposer`) |
 | ``antipodal+eval`` | the antipodal sampler's grasps through the same filter → evaluator → refinement → floor → NMS (no resampling: the sampler cannot be aimed at objects) |
+
+Any other proposer plugs in by import path (``"my_pkg.module:factory"``) or by an entry point of the
+group ``graspenvs.proposers`` (:mod:`graspenvs.plugins`); it must satisfy
+:class:`graspenvs.proposals.GraspProposer`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
+
+from graspenvs.plugins import PROPOSER_GROUP, is_import_path, load_plugin, plugin_names
+from graspenvs.proposals import GraspProposer
 
 DEFAULT_CANDIDATES = 128  # raw samples the composed proposers ask their base for
 RESAMPLE_BELOW = {"diffusion-raw": 0.7}  # evaluator-guided resampling threshold per base (None: off)
@@ -58,8 +66,26 @@ def make_place_proposer(**kwargs: Any):
     return PlaceProposer(**kwargs)
 
 
+def proposer_names() -> tuple[str, ...]:
+    """The built-in names and the installed ``graspenvs.proposers`` entry points."""
+    return PROPOSER_NAMES + tuple(n for n in plugin_names(PROPOSER_GROUP) if n not in PROPOSERS)
+
+
+def resolve_proposer(name: str) -> Callable[..., Any]:
+    """The factory behind ``name`` (built-in, import path or entry point); ValueError if there is none."""
+    if name in PROPOSERS:
+        return PROPOSERS[name]
+    if is_import_path(name) or name in plugin_names(PROPOSER_GROUP):
+        return load_plugin(name, PROPOSER_GROUP, "proposer")
+    raise ValueError(f"unknown proposer {name!r}; choose one of {list(proposer_names())} or give a plug-in "
+                     "as 'package.module:factory'")
+
+
 def make_proposer(name: str, **kwargs: Any):
     """Build a grasp proposer by name (see the module table); ``kwargs`` go to its constructor.
+
+    A plug-in (import path or entry point) is called with ``kwargs`` and must return an object with
+    ``propose`` (:class:`~graspenvs.proposals.GraspProposer`), else ``TypeError``.
 
     ``diffusion-raw`` loads the shipped checkpoint ``grasp_models/checkpoints/diffusion_v1.pt`` unless
     ``checkpoint=`` names another file. The composed ``diffusion`` / ``antipodal+eval`` take
@@ -70,6 +96,8 @@ def make_proposer(name: str, **kwargs: Any):
     (None: no second sampling round), ``min_score`` (None: no floor), ``seed``, ``threads``; other
     keywords go to :class:`EvaluatedProposer` (e.g. ``balance_objects``, ``nms_distance``).
     """
-    if name not in PROPOSERS:
-        raise ValueError(f"unknown proposer {name!r}; choose one of {sorted(PROPOSERS)}")
-    return PROPOSERS[name](**kwargs)
+    proposer = resolve_proposer(name)(**kwargs)
+    if not isinstance(proposer, GraspProposer):
+        raise TypeError(f"proposer {name!r} built a {type(proposer).__name__}, which has no propose(points, "
+                        "segmentation=, rng=, colors=) method")
+    return proposer

@@ -10,12 +10,13 @@ One place for what the rollout loop (:mod:`eval.rollout`), the ``Discrete(K)`` w
 * :func:`sample_scene_points` — a fixed number of valid cloud points with colours.
 
 A proposer is any object with ``propose(points, segmentation=, rng=, colors=[, held_index=])``
-returning a :class:`~graspenvs.grasp_set.GraspSet` (``grasp_models.registry`` builds them).
+returning a :class:`~graspenvs.grasp_set.GraspSet` (:class:`GraspProposer`; ``grasp_models.registry``
+builds them).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
@@ -33,6 +34,26 @@ OBJECT_MIN_Z = 0.005  # m: cloud points above this lie on objects (the table top
 FEATURE_LIMIT = 10.0  # bound of every proposal / point feature (m for positions; scores are clipped)
 
 
+@runtime_checkable
+class GraspProposer(Protocol):
+    """What the rollout, the ``Discrete(K)`` wrapper and the policies ask of a grasp proposer.
+
+    ``propose`` gets the valid cloud of the current observation — ``points`` (N, 3) world frame, metres,
+    table top at z = 0, table points included; ``segmentation`` (N,) object index per point (−1: not an
+    object) or None; ``rng`` the episode's generator (use it for every random draw, so a seed gives the
+    same grasps); ``colors`` (N, 3) uint8 RGB — and returns a :class:`~graspenvs.grasp_set.GraspSet`:
+    TCP positions at closure (world, m), rotations (+z approach, +y closing), widths = the opening the
+    grasp needs, metres (≤ 0.08; the gripper opens 2 cm wider for the approach; 0 = fully open), scores (higher = better;
+    any scale, ``top_score`` and the features read them as given), ``object_ids`` (segmentation
+    index each grasp is meant for, −1 unknown: the rollout then attributes it from the segmentation).
+    Grasps whose position lies outside the env's action box are dropped before the policy sees them
+    and counted in the episode record (``outside_action_space``).
+    """
+
+    def propose(self, points: np.ndarray, segmentation: np.ndarray | None = None,
+                rng: np.random.Generator | None = None, colors: np.ndarray | None = None) -> GraspSet: ...
+
+
 def within_action_space(proposals: GraspSet, space: gym.spaces.Box) -> GraspSet:
     """Drop proposals whose position lies outside the env's action bounds (the env would refuse them)."""
     lo, hi = space.low[:3], space.high[:3]
@@ -47,8 +68,12 @@ def in_region(points: np.ndarray, region) -> np.ndarray:
 
 
 def propose_for_phase(obs: dict[str, Any], info: dict[str, Any], grasp_proposer, place_proposer,
-                      rng: np.random.Generator, action_space: gym.spaces.Box) -> GraspSet:
+                      rng: np.random.Generator, action_space: gym.spaces.Box,
+                      counts: dict[str, int] | None = None) -> GraspSet:
     """The proposals for the phase ``info["phase"]`` names ("grasp" when absent).
+
+    ``counts`` (optional) receives ``proposed`` (what the proposer returned) and
+    ``outside_action_space`` (how many of those were dropped because the env would refuse them).
 
     Raises:
         ValueError: a place phase and no ``place_proposer``.
@@ -68,7 +93,10 @@ def propose_for_phase(obs: dict[str, Any], info: dict[str, Any], grasp_proposer,
         obs["points"][valid],
         segmentation=obs["segmentation"][valid] if "segmentation" in obs else None,
         rng=rng, colors=obs["rgb"][valid], **extra)
-    return within_action_space(proposals, action_space)
+    kept = within_action_space(proposals, action_space)
+    if counts is not None:
+        counts.update(proposed=len(proposals), outside_action_space=len(proposals) - len(kept))
+    return kept
 
 
 def proposal_features(proposals: GraspSet) -> np.ndarray:

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from grasp_models.grasp_ops import attribute_to_objects
 from graspenvs.grasp_set import JAW_FLIP, GraspSet
 
 
@@ -81,14 +82,14 @@ class TopScorePolicy:
     def reset(self, seed: int | None = None) -> None:
         self.memory.reset()
 
-    def preferred(self, proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
+    def preferred(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
         """Mask of proposals to choose among when any is left (all of them here)."""
         return np.ones(len(proposals), dtype=bool)
 
     def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
         self.memory.update(info)
         allowed = self.memory.allowed(proposals)
-        pool = self.preferred(proposals, info) & allowed
+        pool = self.preferred(obs, proposals, info) & allowed
         scores = np.where(pool if pool.any() else allowed, proposals.scores, -np.inf)
         return self.memory.chose(proposals, int(np.argmax(scores)))
 
@@ -97,7 +98,9 @@ class OraclePolicy(TopScorePolicy):
     """Privileged: the best-scored proposal on an acceptable target.
 
     A proposal's object is the one it was made for (``proposals.object_ids``, which proposers fill
-    from the segmentation). If no proposal lies on a target, falls back to the best-scored proposal
+    from the segmentation); a proposer that leaves them all −1 has its grasps attributed here from the
+    privileged segmentation (:func:`~grasp_models.grasp_ops.attribute_to_objects`), so the oracle does
+    not silently become ``top_score``. If no proposal lies on a target, falls back to the best-scored proposal
     (a wrong object lifted is removed, which may uncover a target). Grasps that already failed in
     this episode are skipped while other proposals remain (:class:`FailedGraspMemory`).
     """
@@ -105,5 +108,6 @@ class OraclePolicy(TopScorePolicy):
     name = "oracle"
     privileged = True
 
-    def preferred(self, proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
-        return np.isin(proposals.object_ids, np.asarray(info["target_indices"], dtype=np.int64))
+    def preferred(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
+        ids = attribute_to_objects(obs, proposals).object_ids
+        return np.isin(ids, np.asarray(info["target_indices"], dtype=np.int64))

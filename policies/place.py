@@ -22,7 +22,7 @@ class OraclePlacePolicy(TopScorePolicy):
     name = "oracle"
     privileged = True
 
-    def preferred(self, proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
+    def preferred(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
         kinds = getattr(proposals, "kinds", None)
         if kinds is None:
             return np.zeros(len(proposals), dtype=bool)

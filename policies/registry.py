@@ -7,10 +7,21 @@
 | ``oracle`` (privileged) | best-scored grasp on an acceptable target | best candidate of the relation's kind on a reference |
 | ``a2`` | the A²-style alignment network, behaviour-cloned (``policies/checkpoints/alignment_v1.pt``) | the same network |
 | ``ppo`` | the same network trained by PPO on the ``Discrete(K)`` wrapper (a run's ``policy.pt``, passed as ``checkpoint``: none ships, since no PPO run here beats the behaviour-cloned ``a2``) | the same network |
+
+Any other policy plugs in by import path (``"my_pkg.module:factory"``) or by an entry point of the
+group ``graspenvs.policies`` (:mod:`graspenvs.plugins`): the factory is called as
+``factory(seed=seed)`` (plus ``checkpoint=`` when one is given) and must return a
+:class:`~policies.base.GraspPolicy`; unless it is a :class:`~policies.place.PhasePolicy` it acts in
+both phases.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
+from graspenvs.plugins import POLICY_GROUP, is_import_path, load_plugin, plugin_names
+from policies.base import GraspPolicy
 from policies.heuristic import OraclePolicy, RandomPolicy, TopScorePolicy
 from policies.place import OraclePlacePolicy, PhasePolicy
 
@@ -22,6 +33,21 @@ LEARNED_POLICIES = ("a2", "ppo")
 POLICY_NAMES = tuple(sorted(GRASP_POLICIES)) + LEARNED_POLICIES
 
 
+def policy_names() -> tuple[str, ...]:
+    """The built-in names and the installed ``graspenvs.policies`` entry points."""
+    return POLICY_NAMES + tuple(n for n in plugin_names(POLICY_GROUP) if n not in POLICY_NAMES)
+
+
+def resolve_policy(name: str) -> Callable[..., Any] | None:
+    """None for a built-in name, else the plug-in's factory; ValueError if ``name`` is neither."""
+    if name in POLICY_NAMES:
+        return None
+    if is_import_path(name) or name in plugin_names(POLICY_GROUP):
+        return load_plugin(name, POLICY_GROUP, "policy")
+    raise ValueError(f"unknown policy {name!r}; choose one of {list(policy_names())} or give a plug-in as "
+                     "'package.module:factory'")
+
+
 def make_policy(name: str, seed: int | None = None, checkpoint: str | None = None) -> PhasePolicy:
     """Build a policy by name (see the module table) for every task: a :class:`policies.place.PhasePolicy`
     whose grasp half acts in grasp phases and place half in place phases.
@@ -29,6 +55,13 @@ def make_policy(name: str, seed: int | None = None, checkpoint: str | None = Non
     ``checkpoint`` (learned policies only): ``a2``: an alignment-network checkpoint other than the
     shipped ``alignment_v1.pt``; ``ppo`` (required): a PPO run's ``policy.pt`` (``policies.rl.train``).
     """
+    factory = resolve_policy(name)
+    if factory is not None:
+        policy = factory(seed=seed, **({} if checkpoint is None else {"checkpoint": checkpoint}))
+        if not isinstance(policy, GraspPolicy):
+            raise TypeError(f"policy {name!r} built a {type(policy).__name__}, which lacks GraspPolicy's name, "
+                            "privileged, reset(seed) or act(obs, proposals, info)")
+        return policy if isinstance(policy, PhasePolicy) else PhasePolicy(policy, policy)
     if name == "ppo" and checkpoint is None:
         raise ValueError("policy 'ppo' needs a checkpoint: train one with `python -m policies.rl.train` and pass "
                          "its RUN/policy.pt (graspenvs-eval --policy ppo --checkpoint RUN/policy.pt)")
@@ -39,8 +72,6 @@ def make_policy(name: str, seed: int | None = None, checkpoint: str | None = Non
         return PhasePolicy(learned, learned)
     if checkpoint is not None:
         raise ValueError(f"policy {name!r} takes no checkpoint (only {list(LEARNED_POLICIES)} do)")
-    if name not in GRASP_POLICIES:
-        raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICY_NAMES)}")
 
     def build(table):
         return table[name](seed) if name == "random" else table[name]()

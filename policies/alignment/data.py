@@ -53,11 +53,11 @@ def _labels(task: str, base, proposals, rng: np.random.Generator, count: int):
         if task == "pick":
             ins = make_pick_instruction(rng, specs)
             fields = {"target_indices": [on_table[j] for j in ins.target_indices]}
-            mask = OraclePolicy().preferred(proposals, fields)
+            mask = OraclePolicy().preferred({}, proposals, fields)
         else:
             ins = make_place_instruction(rng, specs, "seen", in_region_ok=[can_support(s) for s in specs])
             fields = {"relation_region": ins.region, "reference_indices": [on_table[j] for j in ins.reference_indices]}
-            mask = OraclePlacePolicy().preferred(proposals, fields)
+            mask = OraclePlacePolicy().preferred({}, proposals, fields)
         if not mask.any():
             continue
         texts.append(ins.text)
