@@ -1,5 +1,5 @@
 """One evaluation run's settings, typed: what ``graspenvs-eval`` parses, the matrix builds per cell,
-and ``policies.rl.train`` builds for its held-out evaluation — all call :func:`eval.cli.run_eval` with it."""
+and ``policies.rl.train`` builds for its held-out evaluation — all call :func:`eval.run.run_eval` with it."""
 
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ Every cell is one ordinary ``graspenvs-eval`` run into ``OUT/<task>_<split>_<pol
 once per policy (no grasp proposer plays a part in a place episode; they are named ``..._place``).
 At the end the Table-4 layout is printed and written to ``OUT/table4.md`` (with 95 % Wilson intervals).
 
-Example (the README's results table)::
+Example (the table in docs/results.md)::
 
     graspenvs-eval matrix --out results/table4 --runs 3 --workers 2
 """
@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+from eval.config import EvalConfig
+from eval.run import load_result_summary, run_eval
 from eval.table import print_table4, table4_markdown
 from grasp_models.registry import proposer_names
 from policies.registry import policy_names
@@ -47,9 +49,6 @@ def cells(tasks, splits, policies, proposers) -> list[tuple[str, str, str, str, 
 
 
 def matrix_cli(argv: list[str]) -> int:
-    from eval.cli import load_result_summary, run_eval
-    from eval.config import EvalConfig
-
     ap = argparse.ArgumentParser(prog="graspenvs-eval matrix", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True, help="folder of the cell result dirs and table4.md")

@@ -40,7 +40,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from matplotlib import colormaps
 
-from eval.observer import Outcome, artefact_path, describe_attempt, object_labels
+from eval.captions import Outcome, artefact_path, describe_attempt, object_labels
 from grasp_models.panda_hand import FINGER_ORIGIN_Z, PAD_Z_MAX
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, quat_wxyz_to_matrix
 from graspenvs.gym_env import CameraParams, camera_params

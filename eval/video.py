@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from eval.observer import artefact_path, describe_attempt, object_labels
+from eval.captions import artefact_path, describe_attempt, object_labels
 
 __all__ = ["CAPTION_HEIGHT", "EpisodeVideo", "VideoObserver", "caption_frame", "default_video_format"]
 

@@ -103,7 +103,7 @@ def test_projection_keeps_seen_sentences_and_moves_unseen_ones_to_their_meaning(
         assert p.nearest(text, 1)[0][0] == text
         assert float(p.project(text) @ p.project(text)) == pytest.approx(1.0, abs=1e-5)
     # unseen relation words land on seen relations of the same region (not "upside": MiniLM
-    # does not put it near "on"/"in"; measured, and written in the README)
+    # does not put it near "on"/"in"; measured, and written in docs/results.md)
     for relation in ("on top of", "beside", "close to", "surrounding to"):
         w = p.relation_weights(relation)
         share = sum(x for r, x in zip(p.relations, w, strict=True)

@@ -11,7 +11,8 @@ import pytest
 import rerun as rr
 from PIL import Image
 
-from eval.observer import ObserverGroup, artefact_path, describe_attempt
+from eval.captions import artefact_path, describe_attempt
+from eval.observer import ObserverGroup
 from eval.recording import RerunObserver, gripper_wireframes
 from eval.rollout import EpisodeSpec, run_episode
 from eval.video import CAPTION_HEIGHT, EpisodeVideo, VideoObserver, caption_frame

@@ -27,7 +27,7 @@ episode), ``evaluation.json`` (held-out success rate and planning steps of the a
 baseline), ``learning_curve.png`` (training success and planning steps against env steps, the
 held-out levels as lines), ``policy.pt`` (the actor, loadable by ``--policy ppo --checkpoint``) and
 ``ppo_model.zip`` (the whole SB3 model, to continue training). No PPO checkpoint ships: no run here
-has beaten the behaviour-cloned ``a2`` (README, Results).
+has beaten the behaviour-cloned ``a2`` (docs/results.md, "RL").
 
 Run (2-core CPU, ≈ 0.3 s per env step with 2 workers)::
 
@@ -195,8 +195,8 @@ def callbacks(rows: list[dict], warmup: int, budget_s: float | None):
 # ---------------------------------------------------------------------------- 3. held-out evaluation
 def evaluate(args: argparse.Namespace, policy: str, out: Path, checkpoint: Path | None = None) -> dict[str, Any]:
     """``policy`` on the held-out fresh scenes with the evaluation engine (resumes ``out``); its metrics."""
-    from eval.cli import run_eval
     from eval.config import EvalConfig
+    from eval.run import run_eval
 
     s = run_eval(EvalConfig(out=str(out), task=args.task, split=args.split, policy=policy, proposer=args.proposer,
                             checkpoint=None if checkpoint is None else str(checkpoint), episodes=args.eval_episodes,

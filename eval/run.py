@@ -1,0 +1,119 @@
+"""One evaluation run: episodes of the benchmark cases (or fresh scenes) through the executor, records
+streamed to ``OUT/episodes.jsonl`` (resumed), the summary written and printed.
+
+:func:`run_eval` is what ``graspenvs-eval`` (:mod:`eval.cli`), the Table-4 matrix (:mod:`eval.matrix`)
+and the RL script's held-out evaluation call with an :class:`~eval.config.EvalConfig`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+import graspenvs
+from eval.config import EvalConfig
+from eval.executor import Job, make_executor
+from eval.metrics import summarise
+from eval.records import EpisodeLog, write_summary
+from eval.rollout import EpisodeSpec, run_job
+from eval.table import print_results
+from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE
+from graspenvs.objects import load_catalogue
+
+__all__ = ["load_result_summary", "run_eval"]
+
+
+def _episode_specs(args: EvalConfig) -> list[EpisodeSpec]:
+    from graspenvs.cases import load_cases
+
+    if args.episodes is not None:
+        return [EpisodeSpec(key=f"random/seed{args.seed}/ep{e:04d}", task=args.task, split=args.split,
+                            case_id=f"random_{args.split}", run=e, seed=args.seed + e)
+                for e in range(args.episodes)]
+    cases = load_cases(args.task, args.split)
+    if args.max_cases is not None:
+        cases = cases[: args.max_cases]
+    return [EpisodeSpec(key=f"{c.case_id}/run{r:02d}", task=args.task, split=args.split, case_id=c.case_id,
+                        run=r, seed=args.seed + r, scene=c.to_dict())
+            for c in cases for r in range(args.runs)]
+
+
+def _cases_digest(task: str, split: str) -> str:
+    """Content hash of the case file, so a resume never mixes results from different cases."""
+    from graspenvs.cases import case_file
+
+    return hashlib.sha256(case_file(task, split).read_bytes()).hexdigest()[:16]
+
+
+def run_eval(args: EvalConfig) -> dict[str, Any]:
+    """Run (or resume) one evaluation; stream records to ``args.out``, print and return the summary."""
+    out = Path(args.out)
+    log = EpisodeLog(out)
+    env_kwargs = {"split": args.split, "camera_width": args.camera_size, "camera_height": args.camera_size}
+    # objects per fresh scene: the flag, else the benchmark's size for this task / split (A²: unseen
+    # scenes are smaller); benchmark cases bring their own objects.
+    env_kwargs["num_objects"] = args.num_objects or OBJECTS_PER_SCENE[(args.task, args.split)]
+    cfg = {"env_id": ENV_IDS[args.task], "env_kwargs": env_kwargs, "policy": args.policy,
+           "proposer": args.proposer}
+    if args.checkpoint is not None:
+        cfg["checkpoint"] = str(Path(args.checkpoint).resolve())
+    specs = _episode_specs(args)
+    log.check_or_write_meta({"task": args.task, "split": args.split, "policy": args.policy,
+                             "proposer": args.proposer, "runs": args.runs, "seed": args.seed,
+                             "episodes": args.episodes, "max_cases": args.max_cases, "env": cfg,
+                             "graspenvs_version": graspenvs.__version__,
+                             "catalogue_version": load_catalogue().version,
+                             "cases_sha256": _cases_digest(args.task, args.split) if args.episodes is None else None})
+    done = log.done_keys()
+    job_cfg = _with_observers(cfg, args)
+    todo = [Job(s.key, {"cfg": job_cfg, "spec": s.__dict__}) for s in specs if s.key not in done]
+    if done:
+        print(f"resuming {out}: {len(done)} episodes already recorded, {len(todo)} to run", file=sys.stderr)
+    executor = make_executor(args.executor, args.workers, args.address)
+    t0 = time.perf_counter()
+    with tqdm(total=len(specs), initial=len(specs) - len(todo), desc=f"{args.task}/{args.split}",
+              unit="ep", file=sys.stderr, dynamic_ncols=True) as bar:
+        for record in executor.map_unordered(run_job, todo):
+            log.append(record)
+            bar.update(1)
+            bar.set_postfix(success=f"{sum(r['success'] for r in log.load())}/{len(log)}")
+    keys = {s.key for s in specs}
+    records = [r for r in log.load() if r["key"] in keys]
+    summary = summarise(records)
+    summary.update(task=args.task, split=args.split, policy=args.policy, proposer=args.proposer,
+                   run_wall_time_s=round(time.perf_counter() - t0, 2))
+    write_summary(out, summary)
+    print_results(summary, f"{args.task} / {args.split} — policy {args.policy}, proposer {args.proposer}")
+    print(f"episodes: {out / 'episodes.jsonl'}   summary: {out / 'summary.json'}")
+    return summary
+
+
+def load_result_summary(path: str | Path) -> dict[str, Any]:
+    """A result dir's summary, recomputed from its episode records (the summary file may be stale or absent)."""
+    out = Path(path)
+    if not (out / "episodes.jsonl").exists():
+        raise FileNotFoundError(f"{out} is not a result dir (no episodes.jsonl); run graspenvs-eval --out {out} first")
+    log = EpisodeLog(out)
+    records = log.load()
+    if not records:
+        raise ValueError(f"{out} has no finished episodes yet")
+    summary = summarise(records)
+    summary.update({k: records[0].get(k) for k in ("task", "split", "policy", "proposer")})
+    return summary
+
+
+def _with_observers(cfg: dict[str, Any], args: EvalConfig) -> dict[str, Any]:
+    """``cfg`` plus what ``--record`` / ``--video`` ask for (kept out of meta.json: they change no result)."""
+    out = dict(cfg)
+    if args.record:
+        out["record_dir"] = str(Path(args.record).resolve())
+    if args.video:
+        out["video_dir"] = str(Path(args.video).resolve())
+        size = {"width": args.video_size, "height": args.video_size}
+        out["env_kwargs"] = dict(cfg["env_kwargs"], render_mode="rgb_array", human_render_camera_configs=size)
+    return out
