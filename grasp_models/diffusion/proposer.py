@@ -16,8 +16,7 @@
    between the pads — each grasp is first re-centred on the points between its pads with its opening
    set to their extent + 1 cm (width refinement), and a colliding grasp may be moved back along its
    approach by up to 2 cm (depth refinement); a grasp that fails at its sampled opening is tried once
-   more opened to the widest and closed onto the points (opening fallback; by default only when
-   sampling is anchored on chosen objects);
+   more opened to the widest and closed onto the points (opening fallback);
 6. re-score each kept grasp with the model's quality head on its re-encoded latent; greedy NMS (with a
    segmentation and ``balance_objects``, a first pass gives each object ⌈K / #objects⌉ slots,
    :func:`~grasp_models.grasp_ops.grasp_nms`); the top ``num_grasps`` by that predicted quality.
@@ -80,9 +79,11 @@ class DiffusionProposer:
             extent + ``width_margin`` (metres) before the collision test.
         open_fallback: when a grasp that fails every test at its sampled opening is tried again from the
             widest opening (re-centred and closed onto the points between the pads as above):
-            ``"always"``, ``"focused"`` (default: only in calls with ``anchor_objects``, i.e. the
-            evaluator-guided second round on the objects whose grasps scored poorly — the fallback
-            costs ~30 % of a whole-scene call) or ``"never"``.
+            ``"always"`` (default), ``"focused"`` (only in calls with ``anchor_objects``, i.e. the
+            evaluator-guided second round on the objects whose grasps scored poorly) or ``"never"``.
+            Measured on the composed ``diffusion`` proposer (docs/results.md): always vs never, +17 % time
+            per call, object top-1 54.5 vs 50.0 % (seen) and 66.7 vs 59.7 % (unseen), oracle planning
+            steps on the unseen pick cases 1.23 vs 1.64; focused costs ~nothing but got 1.33 steps.
         rescore: score each kept grasp by re-encoding it and running the quality head on it
             (:meth:`DiffusionGraspModel.grasp_quality`); False keeps the quality decoded with the sample.
         anchors_per_focus_object: anchors per object when ``propose`` gets ``anchor_objects`` (at most
