@@ -9,6 +9,8 @@ is a ``torch.save`` dict ``{format, version, config, state_dict, sha256, meta}``
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -85,3 +87,27 @@ def load_module(path: str | Path, fmt: str, version: int, what: str, hint: str, 
     load_weights(module, payload, path, what, hint)
     module.eval()
     return module, dict(payload.get("meta", {}))
+
+
+@dataclass(frozen=True)
+class CheckpointKind:
+    """One model's checkpoint files: format tag, format version, the shipped file, the model's name in
+    messages, how to regenerate a file, and ``build(config) -> module``. The model keeps its config in
+    ``module.config``."""
+
+    fmt: str
+    version: int
+    default: Path
+    what: str
+    hint: str
+    build: Callable[[dict[str, Any]], torch.nn.Module]
+
+    def save(self, path: str | Path, model: torch.nn.Module, meta: dict[str, Any] | None = None) -> str:
+        """Write ``model`` (weights + its ``config``) to ``path``; returns the weights digest."""
+        return write_checkpoint(path, self.fmt, self.version, model.config, model, meta)
+
+    def load(self, path: str | Path | None = None) -> tuple[Any, dict[str, Any]]:
+        """(model in eval mode, meta) from ``path`` (default: the shipped file); the errors of
+        :func:`read_checkpoint` / :func:`load_weights`, each naming the file and the fix."""
+        return load_module(Path(self.default if path is None else path), self.fmt, self.version, self.what,
+                           self.hint, self.build)

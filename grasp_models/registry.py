@@ -6,6 +6,9 @@
 | ``diffusion-raw`` | the diffusion model alone, ranked by its own quality head (:class:`~grasp_models.diffusion.proposer.DiffusionProposer`) |
 | ``antipodal`` | the analytic antipodal sampler (:class:`~grasp_models.antipodal.AntipodalProposer`) |
 | ``antipodal+eval`` | the antipodal sampler's grasps through the same filter → evaluator → refinement → floor → NMS (no resampling: the sampler cannot be aimed at objects) |
+| ``liegrasp`` | LieGrasPFormer: one forward pass regresses an se(3) grasp and a quality per grasp point, approach refinement, NMS (:class:`~grasp_models.liegrasp.proposer.LieGraspProposer`) |
+| ``liegrasp-pointnet`` | the same without the offset-attention blocks (the paper's plain PointNet++ ablation; its own checkpoint) |
+| ``liegrasp+eval`` | LieGrasPFormer's grasps through the evaluator composition (no resampling) |
 
 Any other proposer plugs in by import path (``"my_pkg.module:factory"``) or by an entry point of the
 group ``graspenvs.proposers`` (:mod:`graspenvs.plugins`); it must satisfy
@@ -37,6 +40,19 @@ def _diffusion_raw(**kwargs: Any):
     return DiffusionProposer(**kwargs)
 
 
+def _liegrasp(**kwargs: Any):
+    from grasp_models.liegrasp.proposer import LieGraspProposer
+
+    return LieGraspProposer(**kwargs)
+
+
+def _liegrasp_pointnet(**kwargs: Any):
+    from grasp_models.liegrasp.checkpoint import POINTNET_CHECKPOINT
+    from grasp_models.liegrasp.proposer import LieGraspProposer
+
+    return LieGraspProposer(**{"checkpoint": POINTNET_CHECKPOINT, **kwargs})
+
+
 def _evaluated(base_name: str):
     def make(num_grasps: int = 64, *, candidates: int = DEFAULT_CANDIDATES, evaluator: Any = "default",
              refine: bool = True, refiner: dict | None = None, constraints: dict | None = None,
@@ -55,7 +71,8 @@ def _evaluated(base_name: str):
 
 
 PROPOSERS = {"antipodal": _antipodal, "diffusion-raw": _diffusion_raw, "diffusion": _evaluated("diffusion-raw"),
-             "antipodal+eval": _evaluated("antipodal")}
+             "antipodal+eval": _evaluated("antipodal"), "liegrasp": _liegrasp,
+             "liegrasp-pointnet": _liegrasp_pointnet, "liegrasp+eval": _evaluated("liegrasp")}
 PROPOSER_NAMES = tuple(PROPOSERS)
 
 
