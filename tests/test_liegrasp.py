@@ -104,3 +104,19 @@ def test_corrupt_or_foreign_checkpoints_give_clear_errors(tiny_model, tmp_path):
     torch.save(payload, bad)
     with pytest.raises(ValueError, match="not a LieGrasPFormer checkpoint"):
         load_liegrasp(bad)
+
+
+def test_shipped_checkpoints_are_small_load_and_propose(small_env):
+    from grasp_models.liegrasp.checkpoint import DEFAULT_CHECKPOINT, POINTNET_CHECKPOINT, load_liegrasp
+    from grasp_models.registry import make_proposer
+
+    for path, attention in ((DEFAULT_CHECKPOINT, True), (POINTNET_CHECKPOINT, False)):
+        assert path.stat().st_size < 20e6
+        model, meta = load_liegrasp(path)
+        assert model.config["use_transformer"] is attention
+        assert meta["train_time_s"] <= 3600 and meta["train_scenes"] > 0
+    obs, _ = small_env.reset(seed=5)
+    v = obs["valid"] > 0
+    g = make_proposer("liegrasp", num_grasps=32).propose(obs["points"][v], segmentation=obs["segmentation"][v],
+                                                          rng=np.random.default_rng(0), colors=obs["rgb"][v])
+    assert 0 < len(g) <= 32 and np.any(g.object_ids >= 0)
