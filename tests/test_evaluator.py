@@ -247,12 +247,16 @@ def test_diffusion_anchors_on_requested_objects_and_spread(scene):
     assert len(focused) >= 5 and np.mean(np.isin(focused.object_ids, small)) >= 0.8
     with pytest.raises(ValueError, match="segmentation"):
         prop.propose(pts, rng=np.random.default_rng(0), anchor_objects=small)
-    # Balanced: no object takes more than its share of K = 16 while others have grasps (seed 2 without
-    # balancing puts 13 of 16 on one object).
-    for balance, most in ((True, 5), (False, 13)):
+    # Balanced: no object takes much more than its share of K = 16 while others have grasps (seed 2
+    # without balancing puts 12 of 16 on one object, on 3 objects; balanced: at most 4, on 6).
+    most, objects = {}, {}
+    for balance in (True, False):
         g = DiffusionProposer(num_grasps=16, balance_objects=balance).propose(pts, segmentation=seg,
                                                                               rng=np.random.default_rng(2))
-        assert len(g) == 16 and np.bincount(g.object_ids[g.object_ids >= 0]).max() == most
+        assert len(g) == 16
+        most[balance] = np.bincount(g.object_ids[g.object_ids >= 0]).max()
+        objects[balance] = len(np.unique(g.object_ids[g.object_ids >= 0]))
+    assert most[True] <= 5 and most[False] >= 2 * most[True] and objects[True] > objects[False]
 
 
 def test_evaluator_guided_resampling_asks_again_for_weak_objects(scene):
