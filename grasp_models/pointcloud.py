@@ -19,6 +19,19 @@ def validate_points(points: np.ndarray, name: str = "points") -> np.ndarray:
     return arr
 
 
+def validate_point_attributes(n: int, segmentation: np.ndarray | None,
+                              colors: np.ndarray | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(segmentation as int64, colors) of a cloud of ``n`` points, each None when not given; ValueError
+    unless they have shapes (n,) and (n, 3)."""
+    seg = None if segmentation is None else np.asarray(segmentation)
+    if seg is not None and seg.shape != (n,):
+        raise ValueError(f"segmentation must have shape ({n},), got {seg.shape}")
+    col = None if colors is None else np.asarray(colors)
+    if col is not None and col.shape != (n, 3):
+        raise ValueError(f"colors must have shape ({n}, 3), got {col.shape}")
+    return (None if seg is None else seg.astype(np.int64)), col
+
+
 def voxel_downsample(points: np.ndarray, voxel_size: float, normals: np.ndarray | None = None,
                      labels: np.ndarray | None = None
                      ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:

@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from graspenvs.plugins import PROPOSER_GROUP, is_import_path, load_plugin, plugin_names
+from graspenvs.plugins import PROPOSER_GROUP, names_with_plugins, resolve
 from graspenvs.proposals import GraspProposer
 
 DEFAULT_CANDIDATES = 128  # raw samples the composed proposers ask their base for
@@ -85,17 +85,12 @@ def make_place_proposer(**kwargs: Any):
 
 def proposer_names() -> tuple[str, ...]:
     """The built-in names and the installed ``graspenvs.proposers`` entry points."""
-    return PROPOSER_NAMES + tuple(n for n in plugin_names(PROPOSER_GROUP) if n not in PROPOSERS)
+    return names_with_plugins(PROPOSER_NAMES, PROPOSER_GROUP)
 
 
 def resolve_proposer(name: str) -> Callable[..., Any]:
     """The factory behind ``name`` (built-in, import path or entry point); ValueError if there is none."""
-    if name in PROPOSERS:
-        return PROPOSERS[name]
-    if is_import_path(name) or name in plugin_names(PROPOSER_GROUP):
-        return load_plugin(name, PROPOSER_GROUP, "proposer")
-    raise ValueError(f"unknown proposer {name!r}; choose one of {list(proposer_names())} or give a plug-in "
-                     "as 'package.module:factory'")
+    return resolve(name, PROPOSERS, PROPOSER_GROUP, "proposer") or PROPOSERS[name]
 
 
 def make_proposer(name: str, **kwargs: Any):

@@ -18,7 +18,7 @@ what it returns.
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from importlib.metadata import entry_points
 from typing import Any
 
@@ -67,3 +67,19 @@ def load_plugin(name: str, group: str, kind: str) -> Callable[..., Any]:
     if not callable(obj):
         raise TypeError(f"{kind} {name!r}: {type(obj).__name__} object is not callable (give a class or a factory)")
     return obj
+
+
+def names_with_plugins(builtin: tuple[str, ...], group: str) -> tuple[str, ...]:
+    """``builtin`` names followed by the installed entry points of ``group`` that do not shadow one."""
+    return builtin + tuple(n for n in plugin_names(group) if n not in builtin)
+
+
+def resolve(name: str, builtin: Collection[str], group: str, kind: str) -> Callable[..., Any] | None:
+    """None when ``name`` is built in, else the plug-in's callable (:func:`load_plugin`); ValueError
+    listing the choices when it is neither."""
+    if name in builtin:
+        return None
+    if is_import_path(name) or name in plugin_names(group):
+        return load_plugin(name, group, kind)
+    raise ValueError(f"unknown {kind} {name!r}; choose one of {list(names_with_plugins(tuple(builtin), group))} "
+                     "or give a plug-in as 'package.module:factory'")

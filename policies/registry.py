@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from graspenvs.plugins import POLICY_GROUP, is_import_path, load_plugin, plugin_names
+from graspenvs.plugins import POLICY_GROUP, names_with_plugins, resolve
 from policies.base import GraspPolicy
 from policies.heuristic import OraclePolicy, RandomPolicy, TopScorePolicy
 from policies.place import OraclePlacePolicy, PhasePolicy
@@ -35,17 +35,12 @@ POLICY_NAMES = tuple(sorted(GRASP_POLICIES)) + LEARNED_POLICIES
 
 def policy_names() -> tuple[str, ...]:
     """The built-in names and the installed ``graspenvs.policies`` entry points."""
-    return POLICY_NAMES + tuple(n for n in plugin_names(POLICY_GROUP) if n not in POLICY_NAMES)
+    return names_with_plugins(POLICY_NAMES, POLICY_GROUP)
 
 
 def resolve_policy(name: str) -> Callable[..., Any] | None:
     """None for a built-in name, else the plug-in's factory; ValueError if ``name`` is neither."""
-    if name in POLICY_NAMES:
-        return None
-    if is_import_path(name) or name in plugin_names(POLICY_GROUP):
-        return load_plugin(name, POLICY_GROUP, "policy")
-    raise ValueError(f"unknown policy {name!r}; choose one of {list(policy_names())} or give a plug-in as "
-                     "'package.module:factory'")
+    return resolve(name, POLICY_NAMES, POLICY_GROUP, "policy")
 
 
 def make_policy(name: str, seed: int | None = None, checkpoint: str | None = None) -> PhasePolicy:

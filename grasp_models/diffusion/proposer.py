@@ -43,7 +43,7 @@ from grasp_models.diffusion.points import (
 )
 from grasp_models.grasp_ops import grasp_nms, majority_object_ids
 from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel, local_planes
-from grasp_models.pointcloud import validate_points, voxel_downsample
+from grasp_models.pointcloud import validate_point_attributes, validate_points, voxel_downsample
 from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
 
@@ -156,15 +156,7 @@ class DiffusionProposer:
             majority segmentation id of the object points between the pads (−1 without a segmentation).
         """
         pts = validate_points(points)
-        if segmentation is not None:
-            segmentation = np.asarray(segmentation)
-            if segmentation.shape != (len(pts),):
-                raise ValueError(f"segmentation must have shape ({len(pts)},), got {segmentation.shape}")
-            segmentation = segmentation.astype(np.int64)
-        if colors is not None:
-            colors = np.asarray(colors)
-            if colors.shape != (len(pts), 3):
-                raise ValueError(f"colors must have shape ({len(pts)}, 3), got {colors.shape}")
+        segmentation, colors = validate_point_attributes(len(pts), segmentation, colors)
         if anchor_objects is not None and segmentation is None:
             raise ValueError("anchor_objects needs a segmentation")
         rng = np.random.default_rng(self.seed) if rng is None else rng

@@ -114,9 +114,14 @@ class LieGrasPFormer(nn.Module):
                 "width": torch.sigmoid(self.width_head(h)[..., 0]) * PANDA_MAX_WIDTH}
 
 
+def twist_pose(out: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(R (B, M, 3, 3), t (B, M, 3) m) = exp(v) of the network's twists, relative to their grasp points."""
+    v = out["twist"]
+    return se3_exp(torch.cat([v[..., :3] * OFFSET_SCALE, v[..., 3:]], -1))
+
+
 def grasp_poses(out: dict[str, torch.Tensor], centre: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """World-frame (R (B, M, 3, 3), TCP (B, M, 3) m) of the network's grasps; ``centre`` (B, 3) is the
     scene-frame origin in the world (z = 0)."""
-    v = out["twist"]
-    R, t = se3_exp(torch.cat([v[..., :3] * OFFSET_SCALE, v[..., 3:]], -1))
+    R, t = twist_pose(out)
     return R, out["points"] * COORD_SCALE + centre[:, None] + t

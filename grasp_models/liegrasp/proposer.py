@@ -29,7 +29,7 @@ from grasp_models.diffusion.points import sample_model_points
 from grasp_models.grasp_ops import grasp_nms, majority_object_ids
 from grasp_models.liegrasp.checkpoint import load_liegrasp
 from grasp_models.liegrasp.model import grasp_poses
-from grasp_models.pointcloud import validate_points
+from grasp_models.pointcloud import validate_point_attributes, validate_points
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
 
 APPROACH_OFFSETS = (0.02, 0.01, 0.0, -0.01, -0.02)  # m along the approach, deepest first
@@ -101,11 +101,7 @@ class LieGraspProposer:
         ``object_ids`` and balances the NMS; ``colors`` (N, 3) uint8 are part of the model input.
         """
         pts = validate_points(points)
-        seg = None if segmentation is None else np.asarray(segmentation).astype(np.int64)
-        if seg is not None and seg.shape != (len(pts),):
-            raise ValueError(f"segmentation must have shape ({len(pts)},), got {seg.shape}")
-        if colors is not None and np.shape(colors) != (len(pts), 3):
-            raise ValueError(f"colors must have shape ({len(pts)}, 3), got {np.shape(colors)}")
+        seg, colors = validate_point_attributes(len(pts), segmentation, colors)
         rng = np.random.default_rng(self.seed) if rng is None else rng
         raw = self.raw(pts, colors, rng)
         if raw is None:

@@ -43,8 +43,8 @@ from tqdm import tqdm
 from grasp_models.diffusion.dataset import load_scenes
 from grasp_models.diffusion.points import COORD_SCALE, OFFSET_SCALE, sample_model_points
 from grasp_models.liegrasp.checkpoint import save_liegrasp
-from grasp_models.liegrasp.lie import se3_exp, se3_log
-from grasp_models.liegrasp.model import LieGrasPFormer
+from grasp_models.liegrasp.lie import se3_log
+from grasp_models.liegrasp.model import LieGrasPFormer, twist_pose
 from graspenvs.grasp_set import JAW_FLIP, quat_wxyz_to_matrix
 
 MAX_ANCHOR_DIST = 0.03  # m: a ground-truth grasp farther than this from every object point is dropped
@@ -101,33 +101,28 @@ def losses(model: LieGrasPFormer, batch: dict[str, torch.Tensor], sigma: float =
     d = torch.where(batch["mask"][:, None], d, torch.full_like(d, 1e3))
     q_target = gaussian_quality(d.min(-1).values, sigma)
     quality = torch.nn.functional.binary_cross_entropy_with_logits(out["quality_logit"], q_target)
-    v = out["twist"]
-    R_p, t_p = se3_exp(torch.cat([v[..., :3] * OFFSET_SCALE, v[..., 3:]], -1))  # (B, M, …)
+    R_p, t_p = twist_pose(out)                                           # (B, M, …)
     near = d < match_radius                                               # (B, M, G)
-    zero = out["twist"].sum() * 0.0
-    if not near.any():
-        pose = width = zero
+    matched = near.any(-1)
+    if not matched.any():
+        pose = width = out["twist"].sum() * 0.0
     else:
+        # the (grasp point, ground truth) pairs within the radius: T_gt = (R_gt, p_gt − x), the ground truth
+        # shifted by the point offset; a point's error is its minimum over those pairs and the jaw twins
         b, m, g = torch.nonzero(near, as_tuple=True)
-        t_gt = batch["tcp"][b, g] - p[b, m]                               # ground truth shifted by the point offset
+        t_gt = batch["tcp"][b, g] - p[b, m]
         errs = []
         for R_gt in (batch["rot"][b, g], batch["rot"][b, g] @ torch.tensor(JAW_FLIP, dtype=torch.float32)):
             Rt = R_gt.transpose(-1, -2)
             xi = se3_log(Rt @ R_p[b, m], (Rt @ (t_p[b, m] - t_gt)[..., None])[..., 0])
             errs.append((xi[..., :3] / OFFSET_SCALE).pow(2).sum(-1) + xi[..., 3:].pow(2).sum(-1))
-        err = torch.minimum(*errs)
-        # minimum over the ground truths near each predicted point
-        key = b * p.shape[1] + m
-        best = torch.full((p.shape[0] * p.shape[1],), float("inf")).scatter_reduce(0, key, err, "amin")
-        chosen = err == best[key]
-        first = torch.zeros_like(best, dtype=torch.long).scatter_(0, key[chosen], torch.nonzero(chosen)[:, 0])
-        used = torch.unique(key)
-        sel = first[used]
-        pose = err[sel].mean()
-        width = (out["width"][b[sel], m[sel]] - batch["width"][b[sel], g[sel]]).abs().mean() / 0.01
+        err = torch.full(near.shape, float("inf")).index_put((b, m, g), torch.minimum(*errs))
+        best, g = err.min(-1)                                             # (B, M)
+        pose = best[matched].mean()
+        width_gt = torch.gather(batch["width"], 1, g)                     # (B, M)
+        width = (out["width"] - width_gt)[matched].abs().mean() / 0.01
     total = quality + pose + 0.5 * width
-    return {"total": total, "quality": quality, "pose": pose, "width": width,
-            "matched": near.any(-1).float().mean()}
+    return {"total": total, "quality": quality, "pose": pose, "width": width, "matched": matched.float().mean()}
 
 
 def train(data: str | Path | list[dict[str, np.ndarray]], out: str | Path, minutes: float | None = 15.0, steps: int | None = None,
