@@ -38,19 +38,19 @@ def object_labels(env: gym.Env, info: Mapping[str, Any]) -> list[str]:
     return labels
 
 
-def describe_attempt(info: Mapping[str, Any], labels: Sequence[str]) -> tuple[Outcome, str]:
-    """How the primitive just executed went, from the env's ``info``: an outcome and a short phrase,
-    e.g. ``("partial", "lifted 5: yellow cup, not a target")``. Steps that are not grasps (no
-    ``lifted_object`` in ``info``, e.g. a place) are judged by ``success`` and ``failure_reason``."""
-    if "lifted_object" not in info:
-        if info.get("success"):
-            return "success", "succeeded"
-        reason = info.get("failure_reason")
-        return ("failure", f"failed: {reason}") if reason else ("partial", "done; goal not reached yet")
-    lifted = int(info.get("lifted_object", -1))
+def describe_attempt(entry: Mapping[str, Any], labels: Sequence[str]) -> tuple[Outcome, str]:
+    """How the primitive just executed went, from its attempt-log entry
+    (:class:`eval.records.AttemptEntry`): an outcome and a short phrase, e.g. ``("partial", "lifted 5:
+    yellow cup, not a target")``. A place step (``phase`` "place") is judged by ``success`` and
+    ``failure_reason``; a grasp step by what it lifted."""
+    if entry.get("phase", "grasp") == "place":
+        if entry.get("success"):
+            return "success", "placed: the relation holds"
+        return "failure", f"place failed: {entry.get('failure_reason') or 'relation'}"
+    lifted = int(entry.get("lifted_object", -1))
     if lifted >= 0:
         name = labels[lifted] if lifted < len(labels) else "?"
-        if info.get("lifted_is_target"):
+        if entry.get("lifted_is_target"):
             return "success", f"lifted {lifted}: {name} (a target)"
         return "partial", f"lifted {lifted}: {name}, not a target"
-    return "failure", f"failed: {info.get('failure_reason') or 'no object lifted'}"
+    return "failure", f"failed: {entry.get('failure_reason') or 'no object lifted'}"

@@ -318,7 +318,7 @@ class RerunObserver:
         assert self._rec is not None, "on_step before on_reset"
         self._step += 1  # not info["attempts"]: a pick-n-place's place step does not count as an attempt
         k = self._step
-        outcome, what = describe_attempt(info, self._labels)
+        outcome, what = describe_attempt(attempt_record, self._labels)
         self._rec.log_poses(k, proposals, chosen=int(choice), outcome=outcome)
         chosen_obj = int(attempt_record.get("chosen_object", -1))
         aimed = f"object {chosen_obj}: {self._labels[chosen_obj]}" if 0 <= chosen_obj < len(self._labels) else "?"

@@ -8,15 +8,10 @@ A results directory holds:
   A resume checks it first, so results of different configurations are never mixed;
 * ``summary.json``: the metrics (:func:`eval.metrics.summarise`), written atomically.
 
-Episode record keys: ``key`` (unique per episode, e.g. ``"pick_seen_03/run07"``), ``task``
-(``"pick" | "place" | "pickplace"``), ``split`` (``"seen" | "unseen" | "random"``), ``case_id``,
-``run``, ``seed``, ``policy``, ``proposer``, ``success``, ``attempts`` (grasp attempts = planning
-steps; a place episode is 1), ``grasp_successes`` (attempts that lifted any object),
-``objects_initial``, ``objects_removed``, ``termination`` (``"success"``, ``"max_attempts"``,
-``"targets_gone"``, ``"no_candidate"``, ...), ``outside_action_space`` (proposals dropped over the
-episode because their position lay outside the env's action box), ``wall_time_s``, ``instruction``,
-``attempt_log`` (one entry per attempt: phase, number of proposals and how many were dropped, the
-choice and its object, what was lifted, the failure reason, timings).
+Episode records are :class:`EpisodeRecord` dicts (one :class:`AttemptEntry` per env step in their
+``attempt_log``), written by :func:`eval.rollout.run_episode` and read by :mod:`eval.metrics`,
+:mod:`eval.table` and :mod:`eval.report`. Records of older versions may lack the place keys;
+readers use ``.get`` for those.
 """
 
 from __future__ import annotations
@@ -26,7 +21,7 @@ import os
 import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 __all__ = [
     "EPISODES_FILE",
@@ -43,27 +38,54 @@ EPISODES_FILE = "episodes.jsonl"
 META_FILE = "meta.json"
 SUMMARY_FILE = "summary.json"
 
+class AttemptEntry(TypedDict, total=False):
+    """One env step of an episode (a grasp attempt, or the place of a place / pick-n-place episode)."""
+
+    phase: str                 # "grasp" or "place": which primitive this step executed
+    attempt: int               # info["attempts"] after the step
+    num_proposals: int         # proposals the policy chose among
+    outside_action_space: int  # proposals dropped for lying outside the env's action box
+    chosen: int                # index of the chosen proposal
+    chosen_object: int         # the scene object it was made for (-1 unknown)
+    failure_reason: str        # "" or the primitive's failure (grasp: info["failure_reason"], place:
+    #                            info["place_failure_reason"])
+    lifted_object: int         # grasp steps only: what was lifted (-1 nothing)
+    lifted_is_target: bool     # grasp steps only
+    success: bool              # place steps only: the relation holds afterwards
+    propose_s: float           # wall time of the proposer, s
+    primitive_s: float         # wall time of the primitive, s
+
+
+class EpisodeRecord(TypedDict):
+    """One finished episode (``episodes.jsonl`` holds one per line)."""
+
+    key: str                   # unique per episode, e.g. "pick_seen_03/run07"
+    task: str                  # "pick" | "place" | "pickplace"
+    split: str                 # "seen" | "unseen" | "random"
+    case_id: str
+    run: int
+    seed: int
+    policy: str
+    proposer: str
+    success: bool
+    attempts: int              # planning steps (A²): grasp attempts; a place episode's one place
+    grasp_attempts: int        # grasp primitives executed (0 in place episodes)
+    grasp_successes: int       # grasp attempts that lifted any object
+    objects_initial: int
+    objects_removed: int
+    termination: str           # "success", "max_attempts", "targets_gone", "place_failed", "no_candidate"
+    outside_action_space: int  # proposals dropped over the episode (outside the action box)
+    wall_time_s: float
+    instruction: str
+    relation: str | None       # place / pick-n-place: the relation word; None in pick episodes
+    picked: bool | None        # pick-n-place: a target was grasped; None otherwise
+    place_failure_reason: str | None  # place / pick-n-place; None in pick episodes
+    verdict: dict[str, Any] | None    # place / pick-n-place: the relation judgement's measurements
+    attempt_log: list[AttemptEntry]
+
+
 #: the keys every episode record carries
-RECORD_KEYS = (
-    "key",
-    "task",
-    "split",
-    "case_id",
-    "run",
-    "seed",
-    "policy",
-    "proposer",
-    "success",
-    "attempts",
-    "grasp_successes",
-    "objects_initial",
-    "objects_removed",
-    "termination",
-    "outside_action_space",
-    "wall_time_s",
-    "instruction",
-    "attempt_log",
-)
+RECORD_KEYS = tuple(EpisodeRecord.__annotations__)
 
 
 _MISSING = object()

@@ -14,6 +14,7 @@ import numpy as np
 
 from eval.executor import Job
 from eval.observer import EpisodeObserver, observer_from_config
+from eval.records import AttemptEntry, EpisodeRecord
 from grasp_models.grasp_ops import attribute_to_objects
 from graspenvs.proposals import propose_for_phase
 
@@ -33,7 +34,7 @@ class EpisodeSpec:
 
 def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: str,
                 proposer_name: str, place_proposer=None,
-                observer: EpisodeObserver | None = None) -> dict[str, Any]:
+                observer: EpisodeObserver | None = None) -> EpisodeRecord:
     """Run one episode of any task and return its record (see :mod:`eval.records`).
 
     ``info["phase"]`` (absent in ClutterPick = "grasp") picks the proposer: ``proposer`` for grasps
@@ -67,25 +68,29 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
         choice = policy.act(obs, proposals, info)
         obs_before = obs
         obs, _, terminated, truncated, info = env.step(proposals.action(choice))
-        attempt_log.append({
+        entry: AttemptEntry = {
             "phase": phase,
             "attempt": info["attempts"],
             "num_proposals": len(proposals),
             "outside_action_space": counts["outside_action_space"],
             "chosen": int(choice),
             "chosen_object": int(proposals.object_ids[choice]),
-            "lifted_object": info["lifted_object"],
-            "lifted_is_target": info["lifted_is_target"],
-            "failure_reason": info["failure_reason"] if phase == "grasp" else info["place_failure_reason"],
-            "propose_s": round(propose_s, 4),
-            "primitive_s": round(env.get_wrapper_attr("last_timing")["attempt_time_s"], 4),
-        })
+        }
+        timing = env.get_wrapper_attr("last_timing")
+        if phase == "grasp":
+            entry.update(lifted_object=info["lifted_object"], lifted_is_target=info["lifted_is_target"],
+                         failure_reason=info["failure_reason"], primitive_s=round(timing["attempt_time_s"], 4))
+        else:
+            entry.update(success=bool(info["success"]), failure_reason=info["place_failure_reason"],
+                         primitive_s=round(timing["place_time_s"], 4))
+        entry["propose_s"] = round(propose_s, 4)
+        attempt_log.append(entry)
         if observer is not None:
             observer.on_step(obs_before, proposals, int(choice), obs, info, attempt_log[-1])
         if terminated or truncated:
             termination = info["termination"]
             break
-    record = {
+    record: EpisodeRecord = {
         "key": spec.key,
         "task": spec.task,
         "split": spec.split,
@@ -96,7 +101,7 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
         "proposer": proposer_name,
         "success": bool(info["success"]),
         "attempts": int(info["attempts"]),
-        "grasp_attempts": int(info.get("grasp_attempts", info["attempts"])),
+        "grasp_attempts": int(info["grasp_attempts"]),
         "grasp_successes": sum(1 for a in attempt_log if a["phase"] == "grasp" and a["lifted_object"] >= 0),
         "objects_initial": objects_initial,
         "objects_removed": int(info["objects_removed"]),

@@ -136,7 +136,7 @@ class VideoObserver:
 
     def on_step(self, obs_before, proposals, choice, obs_after, info, attempt_record) -> None:
         k = attempt_record.get("attempt", "?")
-        _, what = describe_attempt(info, self._labels)
+        _, what = describe_attempt(attempt_record, self._labels)
         if info.get("termination"):  # the last frame: say how the episode ended
             self._title[0] = f"{self._title[0]}  ·  episode: {info['termination']}"
         self._frame(f"attempt {k}: {what}")

@@ -26,6 +26,15 @@ def single_object_scene(obj_id: str, xy=(0.05, 0.0)) -> ClutterScene:
                         instruction=f"give me the {spec.label}", target_indices=[0])
 
 
+def assert_info_layout(env, info, layout) -> None:
+    """``info`` has exactly the keys of the task's TypedDict (less the wrapper's wall-clock keys), and
+    its ``success`` is ManiSkill's ``evaluate()["success"]``."""
+    from graspenvs.gym_env import WALL_CLOCK_KEYS
+
+    assert set(info) == set(layout.__annotations__) - WALL_CLOCK_KEYS, set(info) ^ set(layout.__annotations__)
+    assert bool(env.unwrapped.evaluate()["success"][0]) == info["success"]
+
+
 @pytest.fixture(scope="module")
 def small_env():
     env = gym.make("graspenvs/ClutterPick-v0", num_objects=6, camera_width=64, camera_height=64)

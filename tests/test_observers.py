@@ -150,9 +150,10 @@ def test_attempt_descriptions():
         "success", "lifted 0: red mug (a target)")
     assert describe_attempt({"lifted_object": 1, "lifted_is_target": False}, labels)[0] == "partial"
     assert describe_attempt({"lifted_object": -1, "failure_reason": "slipped"}, labels) == ("failure", "failed: slipped")
-    # a step that is not a grasp (e.g. a place) is judged by success / failure_reason
-    assert describe_attempt({"success": True}, labels)[0] == "success"
-    assert describe_attempt({"success": False, "failure_reason": "unstable"}, labels) == ("failure", "failed: unstable")
+    # a place step is judged by success / failure_reason, never by a grasp's lifted object
+    assert describe_attempt({"phase": "place", "success": True, "lifted_object": -1}, labels)[0] == "success"
+    assert describe_attempt({"phase": "place", "success": False, "failure_reason": "dropped",
+                             "lifted_object": 0, "lifted_is_target": True}, labels) == ("failure", "place failed: dropped")
 
 
 def test_pick_and_place_recording_has_one_step_per_primitive(tmp_path):

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import single_object_scene, top_down_action
+from conftest import assert_info_layout, single_object_scene, top_down_action
+
+from graspenvs.task_info import PickInfo
 
 
 def test_known_good_grasp_lifts_isolated_block(small_env):
@@ -12,10 +14,16 @@ def test_known_good_grasp_lifts_isolated_block(small_env):
     _, info = small_env.reset(seed=0, options={"scene": scene})
     z0 = small_env.unwrapped.objects[0].pose.p[0, 2].item()
     assert info["objects_initial"] == 1 and info["target_indices"] == [0]
+    assert_info_layout(small_env, info, PickInfo)
+    assert info["phase"] == "grasp" and info["termination"] == "" and info["grasp_attempts"] == 0
     _obs, reward, terminated, truncated, info = small_env.step(top_down_action(0.05, 0.0, z0))
     assert info["lifted_object"] == 0 and info["failure_reason"] == ""
     assert info["success"] and reward == 1.0 and terminated and not truncated
     assert info["termination"] == "success" and info["objects_remaining"] == 0
+    assert_info_layout(small_env, info, PickInfo)
+    assert info["phase"] == "done" and info["grasp_attempts"] == 1 and info["objects_removed"] == 1
+    with pytest.raises(RuntimeError, match="episode is over"):
+        small_env.step(top_down_action(0.05, 0.0, z0))
 
 
 def test_grasp_ten_cm_beside_object_fails(small_env):

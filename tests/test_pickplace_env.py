@@ -5,13 +5,15 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import top_down_action
+from conftest import assert_info_layout, top_down_action
 
 import graspenvs  # noqa: F401
+from eval.records import RECORD_KEYS
 from eval.rollout import EpisodeSpec, run_episode
 from grasp_models.registry import make_place_proposer, make_proposer
 from graspenvs.place_primitive import yaw_quat_wxyz
 from graspenvs.scene import ClutterScene
+from graspenvs.task_info import PickPlaceInfo
 from policies import make_policy
 
 BLOCK_XY, BOX_XY, BOX_H = (-0.08, -0.15), (-0.08, 0.18), 0.07
@@ -40,11 +42,13 @@ def test_grasp_then_place_on_the_box(pp_env):
     assert info["phase"] == "grasp" and info["grasp_region"][3] < BOX_XY[1]
     _, reward, terminated, truncated, info = pp_env.step(top_down_action(*BLOCK_XY, 0.03, 0.06))
     assert info["phase"] == "place" and info["picked"] and info["held_index"] == 0, info
+    assert_info_layout(pp_env, info, PickPlaceInfo)
     assert not (terminated or truncated) and reward == 0.0 and info["attempts"] == 1
     place = np.array([*BOX_XY, BOX_H, *yaw_quat_wxyz(0.0), 0.0], dtype=np.float32)
     _, reward, terminated, _, info = pp_env.step(place)
     assert terminated and info["success"] and reward == 1.0, info
     assert info["attempts"] == 1 and info["termination"] == "success"  # the place is not a planning step
+    assert_info_layout(pp_env, info, PickPlaceInfo)
     with pytest.raises(RuntimeError, match="over"):
         pp_env.step(place)
 
@@ -66,6 +70,8 @@ def test_rollout_record_counts_grasp_attempts_only(pp_env):
     assert len(places) == (1 if rec["picked"] else 0)
     assert not rec["success"] or rec["picked"]
     assert rec["termination"] in {"success", "place_failed", "targets_gone", "max_attempts", "no_candidate"}
+    assert tuple(rec) == RECORD_KEYS  # the record is an EpisodeRecord, nothing more or less
+    assert all("lifted_object" not in a and "success" in a for a in places)  # a place lifts nothing
 
 
 def test_same_seed_same_two_zone_scene(pp_env):

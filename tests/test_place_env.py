@@ -5,12 +5,14 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import assert_info_layout
 
 import graspenvs  # noqa: F401
 from graspenvs.objects import load_catalogue
 from graspenvs.place_primitive import parse_place_action, yaw_quat_wxyz
 from graspenvs.relations import RELATIONS, judge_relation
 from graspenvs.scene import ClutterScene
+from graspenvs.task_info import PlaceInfo
 from graspenvs.tasks.placing import can_hold
 
 BOX = ("box_biscuit", 0.12, 0.06, 0.07)  # id, size x, y, z (m)
@@ -39,6 +41,7 @@ def place_env():
 def test_place_on_a_box_really_ends_on_the_box(place_env):
     _obs, info = place_env.reset(seed=0, options={"scene": box_scene("on")})
     assert info["phase"] == "place" and info["held_index"] == 1 and info["attempts"] == 0
+    assert_info_layout(place_env, info, PlaceInfo)  # no grasp keys: a place episode lifts nothing
     base = place_env.unwrapped
     assert 1 in base.objects_between_fingers()  # the scripted grasp holds it
     _, reward, terminated, _, info = place_env.step(place_action(*BOX_XY, BOX[3]))
@@ -47,8 +50,9 @@ def test_place_on_a_box_really_ends_on_the_box(place_env):
     assert v["touches_reference"] and not v["touches_table"] and v["footprint_distance"] < 0
     block_bottom = base.object_vertices(1)[:, 2].min()
     assert abs(block_bottom - BOX[3]) < 0.005  # resting on the box top, after settling
-    assert info["attempts"] == 1 and info["phase"] == "done"
-    with pytest.raises(RuntimeError, match="one step"):
+    assert info["attempts"] == 1 and info["phase"] == "done" and info["termination"] == "success"
+    assert_info_layout(place_env, info, PlaceInfo)
+    with pytest.raises(RuntimeError, match="episode is over"):
         place_env.step(place_action(*BOX_XY, BOX[3]))
 
 

@@ -3,7 +3,9 @@
 It owns what every task needs and no task logic: building catalogue objects as actors, dropping and
 settling a pile deterministically from the reset seed (or loading a stored :class:`ClutterScene`),
 removing objects, the 20 Hz control step the primitives stream joint targets through, contact
-queries, and the segmentation map. Tasks subclass it and fill in the episode hooks and ``step``.
+queries, and the segmentation map; and the **task template**: one ``step`` for every task (the
+task's primitive, then ManiSkill's ``evaluate()`` → success / fail → reward and ``terminated``) and
+one ``info`` layout (:mod:`graspenvs.task_info`). Tasks subclass it and fill in the hooks.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from graspenvs.motion import ArmPlanner, JointDrives
 from graspenvs.objects import load_catalogue
 from graspenvs.relations import OFF_TABLE_Z
 from graspenvs.scene import ClutterScene
+from graspenvs.task_info import Phase, TaskInfo
 
 # Robot joint configurations (7 arm joints + 2 fingers, radians / metres).
 # READY: ManiSkill's Panda "rest" keyframe, hand above the pile pointing down; seeds the IK.
@@ -85,6 +88,7 @@ class ClutterTableEnv(BaseEnv):
     SUPPORTED_ROBOTS = ("panda",)
     SUPPORTED_OBS_MODES = ("pointcloud",)
     SUPPORTED_REWARD_MODES = ("sparse", "none")
+    _task_ready = False  # True once an episode's task state exists (evaluate() before that: all False)
 
     pile_radius = 0.10          # m, drop disc around pile_center
     # Top-down grasps are IK-feasible for x ≤ 0.15 (all y) and down to x = -0.30 with the base at
@@ -212,9 +216,12 @@ class ClutterTableEnv(BaseEnv):
         self._set_robot(PARK_QPOS)
         for i in range(len(self.objects)):
             self._set_kinematic(i, True)
+        self._task_ready = False
         self.removed: set[int] = set()
         self.held: int | None = None  # scene object index held in the hand (place tasks)
         self.executed_action: list[float] | None = None  # the last step's action as executed
+        self.attempts = 0  # planning steps (see TaskInfo)
+        self.lifted_history: list[int] = []  # objects lifted out by grasps, in order
         scene = self._scene_options
         self._prepare_episode(scene)
         if scene is not None:
@@ -232,6 +239,7 @@ class ClutterTableEnv(BaseEnv):
         self.objects_initial = len(self.on_table())
         if self.held is None:
             self._set_robot(PARK_QPOS)
+        self._task_ready = True
 
     def on_table(self) -> list[int]:
         """Scene object indices on the table: neither removed nor held."""
@@ -250,6 +258,113 @@ class ClutterTableEnv(BaseEnv):
 
     def _init_task_random(self, on_table: list[int]) -> None:
         """Task hook: sample the instruction / targets among the scene objects ``on_table``."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ the task template
+    def step(self, action):
+        """One primitive, judged: returns ManiSkill-style batched (obs, reward, terminated, truncated, info).
+
+        ManiSkill's ``BaseEnv.step`` runs it: :meth:`_step_action` executes the task's primitive
+        (:meth:`_execute_action`) instead of one controller tick, :meth:`evaluate` gives success / fail
+        (→ ``terminated``, and the sparse reward = success), then ``truncated`` is set when the
+        attempt budget is used up (:meth:`_budget_used`). ``info`` is the plain-Python
+        :meth:`task_info`, not ManiSkill's tensors. Stepping a finished episode raises RuntimeError.
+        """
+        if self.episode_over():
+            raise RuntimeError(f"the episode is over ({self._termination(*self._judge())}): call reset()")
+        obs, reward, terminated, _, _ = super().step(action)
+        truncated = torch.tensor([bool(not terminated[0] and self._budget_used())])
+        return obs, reward, terminated, truncated, self.task_info()
+
+    def _step_action(self, action):
+        """``BaseEnv.step`` hook: the whole primitive of the task (numpy action, see the task's docs)."""
+        if isinstance(action, torch.Tensor):
+            action = action.detach().cpu().numpy()
+        self._execute_action(np.asarray(action))
+        return action
+
+    def evaluate(self) -> dict[str, torch.Tensor]:
+        """ManiSkill's success / fail of the episode so far (batched bools), from :meth:`_judge`."""
+        success, fail = self._judge() if self._task_ready else (False, False)
+        return {"success": torch.tensor([success]), "fail": torch.tensor([fail])}
+
+    def compute_sparse_reward(self, obs, action, info):
+        """1.0 on the step that reaches the goal (and after it), else 0.0."""
+        return info["success"].float()
+
+    def _get_obs_extra(self, info: dict):
+        return {"tcp_pose": self.agent.tcp.pose.raw_pose}
+
+    def episode_over(self) -> bool:
+        """True once the goal is reached, it can no longer be, or the attempt budget is used."""
+        success, fail = self._judge()
+        return success or fail or self._budget_used()
+
+    def task_info(self) -> TaskInfo:
+        """The task's ``info`` (plain Python; the layout of :mod:`graspenvs.task_info`): the keys
+        of :class:`~graspenvs.task_info.TaskInfo` and the task's own groups (:meth:`_task_fields`)."""
+        success, fail = self._judge()
+        over = success or fail or self._budget_used()
+        info: TaskInfo = {
+            "success": bool(success),
+            "attempts": int(self.attempts),
+            "grasp_attempts": int(self._grasp_attempts()),
+            "phase": "done" if over else self._next_phase(),
+            "objects_initial": int(self.objects_initial),
+            "objects_removed": len(self.lifted_history),
+            "object_ids": [s.id for s in self.specs],
+            "instruction": self.instruction_text,
+            "termination": self._termination(success, fail) if over else "",
+            "executed_action": self.executed_action,
+        }
+        info.update(self._task_fields())  # type: ignore[typeddict-item]
+        return info
+
+    def current_scene(self, case_id: str | None = None) -> ClutterScene:
+        """The scene as it is now (:meth:`_scene_objects` with their settled poses, the task's
+        instruction and indices renumbered to match), e.g. to save as a benchmark case."""
+        keep = self._scene_objects()
+        new = {old: k for k, old in enumerate(keep)}
+        return ClutterScene(object_ids=[self.specs[i].id for i in keep],
+                            poses=[self.objects[i].pose.raw_pose[0].tolist() for i in keep],
+                            instruction=self.instruction_text, object_set=self.object_set, split=self.split,
+                            seed=int(self._episode_seed[0]), case_id=case_id, **self._scene_fields(new))
+
+    # task hooks of the template
+    def _execute_action(self, action: np.ndarray) -> None:
+        """Run the primitive for ``action`` (Box(8), validated by the task) and update the task state."""
+        raise NotImplementedError
+
+    def _judge(self) -> tuple[bool, bool]:
+        """(success, fail) of the episode so far; fail = the goal can no longer be reached."""
+        raise NotImplementedError
+
+    def _budget_used(self) -> bool:
+        """True when no further attempt is allowed (→ ``truncated``); default: no budget."""
+        return False
+
+    def _next_phase(self) -> Phase:
+        """What the next step executes while the episode runs."""
+        raise NotImplementedError
+
+    def _grasp_attempts(self) -> int:
+        """Grasp primitives executed so far."""
+        raise NotImplementedError
+
+    def _termination(self, success: bool, fail: bool) -> str:
+        """Why a finished episode ended (``info["termination"]``)."""
+        raise NotImplementedError
+
+    def _task_fields(self) -> dict:
+        """The task's field groups of ``info`` (:mod:`graspenvs.task_info`)."""
+        raise NotImplementedError
+
+    def _scene_objects(self) -> list[int]:
+        """The objects :meth:`current_scene` exports (default: those on the table)."""
+        return self.on_table()
+
+    def _scene_fields(self, new: dict[int, int]) -> dict:
+        """The task's :class:`ClutterScene` fields (targets, relation ...), ``new`` = old → exported index."""
         raise NotImplementedError
 
     def _drop_pile(self, indices: list[int], center=None) -> None:

@@ -20,13 +20,13 @@ the table; it is truncated after ``max_attempts`` (8) attempts.
 from __future__ import annotations
 
 import time
-from typing import Any
 
-import torch
+import numpy as np
 
 from graspenvs.grasp_primitive import GraspOutcome, execute_grasp, parse_grasp_action
 from graspenvs.language import make_pick_instruction
 from graspenvs.scene import ClutterScene
+from graspenvs.task_info import GraspFields, Phase
 from graspenvs.tasks.clutter_base import PARK_QPOS, ClutterTableEnv
 
 
@@ -44,7 +44,8 @@ class ClutterPickEnv(ClutterTableEnv):
     Reward             1.0 on the step that lifts an acceptable target, else 0.0.
     Termination        success, or no acceptable target left on the table.
     Truncation         ``max_attempts`` (8) grasp attempts used.
-    Info               see :meth:`pick_info`.
+    Info               :class:`graspenvs.task_info.PickInfo` (``termination``: success /
+                       targets_gone / max_attempts).
     =================  ===========================================================================
 
     Constructor arguments: see :class:`~graspenvs.tasks.clutter_base.ClutterTableEnv`.
@@ -69,24 +70,31 @@ class ClutterPickEnv(ClutterTableEnv):
 
     def _reset_attempts(self) -> None:
         self.attempts = 0
-        self.lifted_history: list[int] = []
+        self.lifted_history = []
         self.last_outcome: GraspOutcome | None = None
         self.success = False
 
-    # ------------------------------------------------------------------ stepping
-    def step(self, action):
-        """Execute one grasp attempt; returns ManiSkill-style batched (obs, reward, terminated, truncated, info)."""
-        if self.success or self.attempts >= self.max_attempts or not self.targets_remaining():
-            raise RuntimeError("the episode is over (success, attempt budget or no target left): call reset()")
-        if isinstance(action, torch.Tensor):
-            action = action.detach().cpu().numpy()
+    # ------------------------------------------------------------------ template hooks
+    def _execute_action(self, action: np.ndarray) -> None:
         self._grasp_step(action)
-        obs = self.get_obs()
-        info = self.pick_info()
-        reward = torch.tensor([1.0 if self.success else 0.0])
-        terminated = torch.tensor([self.success or not self.targets_remaining()])
-        truncated = torch.tensor([bool(not terminated[0] and self.attempts >= self.max_attempts)])
-        return obs, reward, terminated, truncated, info
+
+    def _judge(self) -> tuple[bool, bool]:
+        return bool(self.success), not self.success and not self.targets_remaining()
+
+    def _budget_used(self) -> bool:
+        return self.attempts >= self.max_attempts
+
+    def _next_phase(self) -> Phase:
+        return "grasp"
+
+    def _grasp_attempts(self) -> int:
+        return self.attempts
+
+    def _termination(self, success: bool, fail: bool) -> str:
+        return "success" if success else ("targets_gone" if fail else "max_attempts")
+
+    def _task_fields(self) -> dict:
+        return self.grasp_fields()
 
     def _grasp_step(self, action) -> None:
         """One grasp attempt; a lifted object leaves the scene (:meth:`_on_lifted`)."""
@@ -111,70 +119,23 @@ class ClutterPickEnv(ClutterTableEnv):
         self.success = i in self.target_indices
         return False
 
-    def task_info(self) -> dict[str, Any]:
-        return self.pick_info()
-
     def targets_remaining(self) -> list[int]:
         return [i for i in self.target_indices if i not in self.removed]
 
-    def pick_info(self) -> dict[str, Any]:
-        """Everything the metrics need, as plain Python values.
-
-        Keys: ``success`` (bool), ``attempts`` (int, grasp attempts so far = planning steps),
-        ``lifted_object`` (scene index lifted by the last attempt, -1 none), ``lifted_is_target``,
-        ``failure_reason`` ("" or one of unreachable / collision / empty / slipped),
-        ``attempt_time_s``, ``objects_initial``, ``objects_remaining`` (on the table),
-        ``objects_removed`` (lifted out by grasps; objects knocked off the table do not count),
-        ``target_indices`` (privileged), ``targets_remaining``, ``object_ids`` (catalogue ids),
-        ``instruction``, ``termination`` ("" while running, else success / targets_gone / max_attempts),
-        ``executed_action`` (the last step's action as executed: quaternion normalised, width 0 → the
-        full opening; None before the first step). Wall-clock times (``attempt_time_s``) are removed by
-        the gymnasium wrapper (``GraspEnvWrapper.last_timing``).
-        """
+    def grasp_fields(self) -> GraspFields:
+        """The last grasp attempt and the targets (:class:`~graspenvs.task_info.GraspFields`)."""
         o = self.last_outcome
         lifted = o.lifted if o is not None else -1
-        remaining = len(self.objects) - len(self.removed)
-        termination = ""
-        if self.success:
-            termination = "success"
-        elif not self.targets_remaining():
-            termination = "targets_gone"
-        elif self.attempts >= self.max_attempts:
-            termination = "max_attempts"
         return {
-            "success": bool(self.success),
-            "attempts": int(self.attempts),
             "lifted_object": int(lifted),
             "lifted_is_target": bool(lifted in self.target_indices),
             "failure_reason": o.failure_reason if o is not None else "",
             "attempt_time_s": float(o.wall_time_s) if o is not None else 0.0,
-            "objects_initial": int(self.objects_initial),
-            "objects_remaining": int(remaining),
-            "objects_removed": len(self.lifted_history),
+            "objects_remaining": len(self.objects) - len(self.removed),
             "target_indices": list(self.target_indices),
             "targets_remaining": len(self.targets_remaining()),
-            "object_ids": [s.id for s in self.specs],
-            "instruction": self.instruction_text,
-            "termination": termination,
-            "executed_action": self.executed_action,
         }
 
-    def evaluate(self) -> dict:
-        return {"success": torch.tensor([bool(getattr(self, "success", False))])}
-
-    def compute_sparse_reward(self, obs, action, info):
-        return info["success"].float()
-
-    def _get_obs_extra(self, info: dict):
-        return {"tcp_pose": self.agent.tcp.pose.raw_pose}
-
-    # ------------------------------------------------------------------ scene export
-    def current_scene(self, case_id: str | None = None) -> ClutterScene:
-        """The scene as it is now (objects on the table, settled poses), e.g. to save as a case."""
-        keep = [i for i in range(len(self.objects)) if i not in self.removed]
-        poses = [self.objects[i].pose.raw_pose[0].tolist() for i in keep]
-        targets = [keep.index(i) for i in self.target_indices if i in keep]
-        return ClutterScene(object_ids=[self.specs[i].id for i in keep], poses=poses,
-                            instruction=self.instruction_text, target_indices=targets,
-                            object_set=self.object_set, split=self.split,
-                            seed=int(self._episode_seed[0]), case_id=case_id, meta=dict(self.instruction_meta))
+    def _scene_fields(self, new: dict[int, int]) -> dict:
+        return {"target_indices": [new[i] for i in self.target_indices if i in new],
+                "meta": dict(self.instruction_meta)}

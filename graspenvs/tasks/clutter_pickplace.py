@@ -17,15 +17,13 @@ settling. Planning steps = grasp attempts (the place is not counted), per A².
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
-import torch
 
 from graspenvs.language import join_pickplace_instruction, make_pick_instruction
 from graspenvs.objects import load_catalogue
 from graspenvs.relations import OFF_TABLE_Z
 from graspenvs.scene import ClutterScene
+from graspenvs.task_info import Phase
 from graspenvs.tasks.clutter_pick import ClutterPickEnv
 from graspenvs.tasks.placing import PlacingMixin, can_support
 
@@ -42,7 +40,8 @@ class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
     Reward             1.0 on the step that completes a successful place, else 0.0.
     Termination        after the place; or no acceptable target left before one was grasped.
     Truncation         ``max_attempts`` (8) grasp attempts without grasping a target.
-    Info               :meth:`task_info`.
+    Info               :class:`graspenvs.task_info.PickPlaceInfo` (``termination``: success /
+                       place_failed / targets_gone / max_attempts).
     =================  ===========================================================================
 
     Scene object indices ``0 .. n_grasp_zone - 1`` are the grasp zone, the rest the place zone.
@@ -126,56 +125,40 @@ class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
         self.remove_object(i)
         return False
 
-    def _done(self) -> bool:
-        return self.placed or (not self.picked and (not self.targets_remaining()
-                                                     or self.attempts >= self.max_attempts))
-
-    def step(self, action):
-        """One grasp attempt or the place; returns ManiSkill-style batched (obs, reward, terminated, truncated, info)."""
-        if self._done():
-            raise RuntimeError("the episode is over: call reset()")
+    # ------------------------------------------------------------------ template hooks
+    def _execute_action(self, action: np.ndarray) -> None:
         if self.picked:
             self._do_place(action)
             self.placed = True
             self.success = self.place_succeeded()
         else:
             self._grasp_step(action)
-        obs = self.get_obs()
-        info = self.task_info()
-        terminated = self.placed or (not self.picked and not self.targets_remaining())
-        truncated = not terminated and not self.picked and self.attempts >= self.max_attempts
-        return obs, torch.tensor([float(self.success)]), torch.tensor([terminated]), torch.tensor([truncated]), info
 
-    def task_info(self) -> dict[str, Any]:
-        """ClutterPick's :meth:`pick_info` plus: ``phase`` ("grasp" / "place" / "done"),
-        ``grasp_attempts`` (= ``attempts``, the planning steps), ``grasp_region`` (x_min, y_min,
-        x_max, y_max of the grasp zone, m: where grasp proposals belong), ``picked`` (a target was grasped), the
-        place fields of :meth:`PlacingMixin.place_fields`, ``pick_instruction``, and ``termination``
-        "" / success / place_failed / targets_gone / max_attempts.
-        """
-        info = self.pick_info()
-        phase = "done" if self._done() else ("place" if self.picked else "grasp")
-        termination = ""
+    def _judge(self) -> tuple[bool, bool]:
+        success = self.placed and self.success
+        return success, (self.placed and not success) or (not self.picked and not self.targets_remaining())
+
+    def _budget_used(self) -> bool:
+        return not self.picked and self.attempts >= self.max_attempts
+
+    def _next_phase(self) -> Phase:
+        return "place" if self.picked else "grasp"
+
+    def _termination(self, success: bool, fail: bool) -> str:
         if self.placed:
-            termination = "success" if self.success else "place_failed"
-        elif phase == "done":
-            termination = "targets_gone" if not self.targets_remaining() else "max_attempts"
-        info.update(self.place_fields(), phase=phase, grasp_region=list(self.grasp_region), grasp_attempts=int(self.attempts), picked=bool(self.picked),
-                    success=bool(self.success), pick_instruction=self.pick_instruction_text, termination=termination)
-        return info
+            return "success" if success else "place_failed"
+        return "targets_gone" if fail else "max_attempts"
 
-    def current_scene(self, case_id: str | None = None) -> ClutterScene:
-        """The scene as it is now (objects on the table, settled poses), e.g. to save as a case."""
-        keep = self.on_table()
-        new = {old: k for k, old in enumerate(keep)}
-        return ClutterScene(object_ids=[self.specs[i].id for i in keep],
-                            poses=[self.objects[i].pose.raw_pose[0].tolist() for i in keep],
-                            instruction=self.instruction_text,
-                            target_indices=[new[i] for i in self.target_indices if i in new],
-                            object_set=self.object_set, split=self.split, seed=int(self._episode_seed[0]),
-                            case_id=case_id,
-                            meta={**self.instruction_meta, "pick_instruction": self.pick_instruction_text,
-                                  "place_instruction": self.place_instruction_text,
-                                  "grasp_zone_objects": sum(1 for i in keep if i < self.n_grasp_zone)},
-                            relation=self.relation,
-                            reference_indices=[new[i] for i in self.reference_indices if i in new])
+    def _task_fields(self) -> dict:
+        """:class:`~graspenvs.task_info.PickPlaceInfo`'s groups: grasp, place, and ``grasp_region``,
+        ``picked``, ``pick_instruction``."""
+        return {**self.grasp_fields(), **self.place_fields(), "grasp_region": list(self.grasp_region),
+                "picked": bool(self.picked), "pick_instruction": self.pick_instruction_text}
+
+    def _scene_fields(self, new: dict[int, int]) -> dict:
+        return {"target_indices": [new[i] for i in self.target_indices if i in new],
+                "meta": {**self.instruction_meta, "pick_instruction": self.pick_instruction_text,
+                         "place_instruction": self.place_instruction_text,
+                         "grasp_zone_objects": sum(1 for i in new if i < self.n_grasp_zone)},
+                "relation": self.relation,
+                "reference_indices": [new[i] for i in self.reference_indices if i in new]}

@@ -19,11 +19,10 @@ reference's label, and the placed object did not fall off the table.
 
 from __future__ import annotations
 
-from typing import Any
-
-import torch
+import numpy as np
 
 from graspenvs.scene import ClutterScene
+from graspenvs.task_info import Phase
 from graspenvs.tasks.clutter_base import ClutterTableEnv
 from graspenvs.tasks.placing import PlacingMixin, can_hold, can_support
 
@@ -41,7 +40,9 @@ class ClutterPlaceEnv(PlacingMixin, ClutterTableEnv):
                        object has index ``info["held_index"]`` —, qpos, TCP pose, instruction).
     Reward             1.0 if the relation holds after the place, else 0.0.
     Termination        after the one place.
-    Info               :meth:`task_info`.
+    Info               :class:`graspenvs.task_info.PlaceInfo` (``attempts``: 0 before the place,
+                       1 after = A²'s planning steps of a place episode; ``termination``: success /
+                       place_failed).
     =================  ===========================================================================
 
     Constructor arguments: ``num_objects`` (objects on the table, default 8) and the rest of
@@ -70,8 +71,6 @@ class ClutterPlaceEnv(PlacingMixin, ClutterTableEnv):
 
     def _prepare_episode(self, scene: ClutterScene | None) -> None:
         self._reset_place()
-        self.attempts = 0
-        self.last_place_s = 0.0
         held = len(self.specs) - 1 if scene is None else scene.held_index
         if held is None:
             raise ValueError("a place scene needs held_index (the object the robot starts holding)")
@@ -90,63 +89,32 @@ class ClutterPlaceEnv(PlacingMixin, ClutterTableEnv):
         self.instruction_text = self.place_instruction_text
         self.instruction_meta = dict(self.place_meta)
 
-    def step(self, action):
-        """Execute the place; returns ManiSkill-style batched (obs, reward, terminated, truncated, info)."""
-        if self.attempts >= 1:
-            raise RuntimeError("a place episode has one step: call reset()")
+    # ------------------------------------------------------------------ template hooks
+    def _execute_action(self, action: np.ndarray) -> None:
         self._do_place(action)
         self.attempts = 1
-        obs = self.get_obs()
+
+    def _judge(self) -> tuple[bool, bool]:
         ok = self.place_succeeded()
-        return obs, torch.tensor([float(ok)]), torch.tensor([True]), torch.tensor([False]), self.task_info()
+        return ok, self.attempts >= 1 and not ok
 
-    def task_info(self) -> dict[str, Any]:
-        """Plain-Python info: ``success``, ``attempts`` (place steps: 0 before, 1 after = A²'s planning
-        steps of a place episode), ``phase`` ("place" / "done"), the place fields of
-        :meth:`PlacingMixin.place_fields` (relation, relation_region, reference_label,
-        reference_indices, held_index, placed_object, place_failure_reason ("" / unreachable /
-        dropped / relation), place_time_s, released_in_contact, verdict: the measurements behind it),
-        ``instruction``, ``termination`` ("" / success / place_failed), ``object_ids``; and, for the
-        shared evaluation code, ``grasp_attempts`` = 0, ``lifted_object`` = -1, ``failure_reason``,
-        ``attempt_time_s``, ``objects_initial``, ``objects_removed`` = 0, ``target_indices`` = [held].
-        """
-        done = self.attempts >= 1
-        ok = self.place_succeeded()
-        fields = self.place_fields()
-        held = len(self.specs) - 1 if self._scene_options is None else self._scene_options.held_index
-        return {
-            "success": bool(ok),
-            "attempts": int(self.attempts),
-            "grasp_attempts": 0,
-            "phase": "done" if done else "place",
-            **fields,
-            "lifted_object": -1,
-            "lifted_is_target": False,
-            "failure_reason": fields["place_failure_reason"],
-            "attempt_time_s": fields["place_time_s"],
-            "objects_initial": int(self.objects_initial),
-            "objects_removed": 0,
-            "target_indices": [int(held)],
-            "object_ids": [s.id for s in self.specs],
-            "instruction": self.instruction_text,
-            "termination": ("success" if ok else "place_failed") if done else "",
-        }
+    def _next_phase(self) -> Phase:
+        return "place"
 
-    def evaluate(self) -> dict:
-        return {"success": torch.tensor([self.place_succeeded() if hasattr(self, "verdict") else False])}
+    def _grasp_attempts(self) -> int:
+        return 0
 
-    def compute_sparse_reward(self, obs, action, info):
-        return info["success"].float()
+    def _termination(self, success: bool, fail: bool) -> str:
+        return "success" if success else "place_failed"
 
-    def _get_obs_extra(self, info: dict):
-        return {"tcp_pose": self.agent.tcp.pose.raw_pose}
+    def _task_fields(self) -> dict:
+        return self.place_fields()
 
-    def current_scene(self, case_id: str | None = None) -> ClutterScene:
-        """The scene as it is now (settled poses, the held object's pose in the hand), e.g. for a case."""
-        poses = [self.objects[i].pose.raw_pose[0].tolist() for i in range(len(self.objects))]
-        return ClutterScene(object_ids=[s.id for s in self.specs], poses=poses, instruction=self.instruction_text,
-                            target_indices=[self.held], object_set=self.object_set, split=self.split,
-                            seed=int(self._episode_seed[0]), case_id=case_id, meta=dict(self.instruction_meta),
-                            held_index=self.held, relation=self.relation,
-                            reference_indices=list(self.reference_indices))
+    def _scene_objects(self) -> list[int]:
+        return [i for i in range(len(self.objects)) if i not in self.removed]  # the held object too
 
+    def _scene_fields(self, new: dict[int, int]) -> dict:
+        held = new[self.held if self.held is not None else self.placed_object]  # after the place: the placed one
+        return {"target_indices": [held], "meta": dict(self.instruction_meta),
+                "held_index": held, "relation": self.relation,
+                "reference_indices": [new[i] for i in self.reference_indices if i in new]}

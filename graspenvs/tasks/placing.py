@@ -7,7 +7,6 @@ Mixed into :class:`ClutterTableEnv` subclasses (``ClutterPlaceEnv``, ``ClutterPi
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import numpy as np
 import sapien
@@ -19,6 +18,7 @@ from graspenvs.language import make_place_instruction
 from graspenvs.place_primitive import PlaceOutcome, execute_place, parse_place_action
 from graspenvs.relations import RelationVerdict, judge_relation, relation_region
 from graspenvs.scene import ClutterScene
+from graspenvs.task_info import PlaceFields
 from graspenvs.tasks.clutter_base import PARK_QPOS
 
 # Objects that roll (PhysX has no rolling friction, docs/platform.md): never held for a place task and
@@ -122,8 +122,6 @@ class PlacingMixin:
     # ------------------------------------------------------------------ one place
     def _do_place(self, action) -> None:
         """Execute the place of the held object and judge it on the settled scene."""
-        if isinstance(action, torch.Tensor):
-            action = action.detach().cpu().numpy()
         place = parse_place_action(action)
         self.executed_action = place.as_action()
         held = self.held
@@ -145,8 +143,8 @@ class PlacingMixin:
         return (self.verdict is not None and self.verdict.holds and self.place_outcome is not None
                 and self.place_outcome.failure_reason == "")
 
-    def place_fields(self) -> dict[str, Any]:
-        """The place part of ``info`` (see the task classes for the whole contract)."""
+    def place_fields(self) -> PlaceFields:
+        """The place part of ``info`` (:class:`~graspenvs.task_info.PlaceFields`)."""
         o = self.place_outcome
         return {
             "relation": self.relation,
@@ -161,5 +159,4 @@ class PlacingMixin:
             "released_in_contact": bool(o is not None and o.released_in_contact),
             "verdict": None if self.verdict is None else self.verdict.to_info(),
             "place_instruction": self.place_instruction_text,
-            "executed_action": self.executed_action,
         }
