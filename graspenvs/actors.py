@@ -10,6 +10,7 @@ import trimesh
 from mani_skill.utils.structs import Actor
 
 from graspenvs.objects import ObjectSpec, mesh_paths
+from graspenvs.sapien_handles import rigid_bodies
 
 # PhysX has no rolling friction: damping keeps low-poly round objects from rolling forever
 # (docs/platform.md). Linear damping stays small so falls and lifts are not visibly slowed.
@@ -48,7 +49,7 @@ def build_object(scene, spec: ObjectSpec, name: str, initial_pose: sapien.Pose) 
             base_color=list(np.asarray(spec.rgba, dtype=float))))
     builder.initial_pose = initial_pose
     actor = builder.build(name=name)
-    for body in actor._bodies:
+    for body in rigid_bodies(actor):
         body.angular_damping = ANGULAR_DAMPING
         body.linear_damping = LINEAR_DAMPING
     return actor

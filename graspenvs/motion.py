@@ -21,6 +21,7 @@ from mani_skill.utils.gym_utils import clip_and_scale_action
 from mani_skill.utils.structs import Pose
 
 from graspenvs.grasp_set import matrix_to_quat_wxyz
+from graspenvs.sapien_handles import scene_object
 
 # Panda finger joint range used by ManiSkill's gripper controller (metres per finger).
 FINGER_LOWER, FINGER_UPPER = -0.01, 0.04
@@ -109,7 +110,7 @@ class JointDrives:
         grip = agent.controller.controllers["gripper"]
         if arm.config.interpolate or arm.config.use_delta or arm.config.normalize_action:
             raise ValueError("JointDrives replays absolute, non-interpolated arm joint targets only")
-        return cls([j._objs[0] for j in arm.joints], [j._objs[0] for j in grip.joints],
+        return cls([scene_object(j) for j in arm.joints], [scene_object(j) for j in grip.joints],
                    float(grip.action_space_low[0]), float(grip.action_space_high[0]))
 
     def finger_target(self, gripper: float) -> float:

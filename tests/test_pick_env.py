@@ -119,7 +119,7 @@ def test_observation_matches_space_and_segmentation_is_object_indices(small_env)
     on_table = [i for i in range(len(info["object_ids"])) if i not in small_env.unwrapped.removed]
     assert set(np.unique(seg)) - {-1} <= set(on_table)
     assert len(set(np.unique(seg)) - {-1}) >= max(1, len(on_table) // 2)  # most objects are seen
-    from graspenvs.tasks.clutter_base import bounding_radius
+    from graspenvs.tasks.layout import bounding_radius
 
     base = small_env.unwrapped
     pts = obs["points"][obs["valid"] > 0]

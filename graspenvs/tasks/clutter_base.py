@@ -1,11 +1,12 @@
-"""The clutter-table base shared by the graspenvs tasks: robot, table, cameras, a settled pile.
+"""The clutter-table base shared by the graspenvs tasks: robot, table, cameras, catalogue objects.
 
-It owns what every task needs and no task logic: building catalogue objects as actors, dropping and
-settling a pile deterministically from the reset seed (or loading a stored :class:`ClutterScene`),
+It owns what every task needs and no task logic: building catalogue objects as actors, loading a
+stored :class:`ClutterScene` or laying out a fresh one (:class:`~graspenvs.tasks.layout.PileLayout`),
 removing objects, the 20 Hz control step the primitives stream joint targets through, contact
-queries, and the segmentation map; and the **task template**: one ``step`` for every task (the
-task's primitive, then ManiSkill's ``evaluate()`` → success / fail → reward and ``terminated``) and
-one ``info`` layout (:mod:`graspenvs.task_info`). Tasks subclass it and fill in the hooks.
+queries (:class:`~graspenvs.tasks.contacts.ContactQueries`), the segmentation map; and the **task
+template**: one ``step`` for every task (the task's primitive, then ManiSkill's ``evaluate()`` →
+success / fail → reward and ``terminated``) and one ``info`` layout (:mod:`graspenvs.task_info`).
+Tasks subclass it and fill in the hooks.
 """
 
 from __future__ import annotations
@@ -27,9 +28,11 @@ from graspenvs.actors import build_object
 from graspenvs.grasp_primitive import pose_action_space
 from graspenvs.motion import ArmPlanner, JointDrives
 from graspenvs.objects import load_catalogue
-from graspenvs.relations import OFF_TABLE_Z
+from graspenvs.sapien_handles import is_kinematic, set_kinematic
 from graspenvs.scene import ClutterScene
 from graspenvs.task_info import Phase, TaskInfo
+from graspenvs.tasks.contacts import ContactQueries
+from graspenvs.tasks.layout import PileLayout
 
 # Robot joint configurations (7 arm joints + 2 fingers, radians / metres).
 # READY: ManiSkill's Panda "rest" keyframe, hand above the pile pointing down; seeds the IK.
@@ -60,17 +63,7 @@ def freeze_long_lived_heap() -> None:
         _HEAP_FROZEN = True
 
 
-def contact_force(contact, timestep: float) -> float:
-    """Magnitude (N) of a PhysX contact: the summed point impulses over the physics time step."""
-    return sum(np.linalg.norm(pt.impulse) for pt in contact.points) / timestep
-
-
-def bounding_radius(spec) -> float:
-    """Radius (m) of the sphere around the object's bounding box (mesh origin = box centre)."""
-    return 0.5 * float(np.linalg.norm(spec.size))
-
-
-class ClutterTableEnv(BaseEnv):
+class ClutterTableEnv(PileLayout, ContactQueries, BaseEnv):
     """A Panda, a table, ``num_cameras`` RGB-D cameras and a pile of catalogue objects.
 
     Not registered itself: see :class:`graspenvs.tasks.clutter_pick.ClutterPickEnv`.
@@ -90,19 +83,11 @@ class ClutterTableEnv(BaseEnv):
     SUPPORTED_REWARD_MODES = ("sparse", "none")
     _task_ready = False  # True once an episode's task state exists (evaluate() before that: all False)
 
-    pile_radius = 0.10          # m, drop disc around pile_center
     # Top-down grasps are IK-feasible for x ≤ 0.15 (all y) and down to x = -0.30 with the base at
     # x = -0.615 (bench/reach_grid.py), so the pile sits a little towards the robot.
     pile_center = (-0.08, 0.0)
     view_center = (-0.08, 0.0)  # where the cameras look (x, y), m
     view_distance = 1.0         # camera distance scale (1 = the pick layout's cameras)
-    drop_batch = 3              # objects released together; then the pile settles
-    drop_clearance = 0.01       # m gap between an object's lowest point and the pile top at release
-    settle_lin_vel = 5e-3       # m/s: a pile is static when every object is below both limits
-    settle_ang_vel = 5e-2       # rad/s
-    settle_max_steps = 300      # physics steps (3 s at 100 Hz) before giving up on "static"
-    on_table_max_dist = 0.25    # m from the pile centre; objects that ended farther are re-dropped
-    redrop_rounds = 2           # re-drops of objects that rolled away, before they are removed
 
     def __init__(self, *args, robot_uids: str = "panda", num_objects: int = 15, object_set: str = "procedural",
                  split: str = "seen", camera_width: int = 128, camera_height: int = 128,
@@ -182,18 +167,14 @@ class ClutterTableEnv(BaseEnv):
         self._scene_options = scene
         self.objects = [build_object(self.scene, spec, f"obj{i}_{spec.id}", self._parking_pose(i))
                         for i, spec in enumerate(self.specs)]
-        self._seg_to_index = {int(o._objs[0].per_scene_id): i for i, o in enumerate(self.objects)}
+        self._seg_to_index = {int(o.per_scene_id[0]): i for i, o in enumerate(self.objects)}
 
     def _after_reconfigure(self, options):
         super()._after_reconfigure(options)
         self.planner = ArmPlanner.for_agent(self.agent)
         self.ready_qpos = torch.as_tensor(READY_QPOS, dtype=torch.float32)[None]
-        agent = self.agent
-        self._finger_entities = (agent.finger1_link._objs[0].entity, agent.finger2_link._objs[0].entity)
-        hand = next(link for link in agent.robot.get_links() if link.name == "panda_hand")
-        self._hand_entity = hand._objs[0].entity
-        self._object_entities = {o._objs[0]: i for i, o in enumerate(self.objects)}
-        self._drives = JointDrives.for_agent(agent)
+        self._index_contact_entities()
+        self._drives = JointDrives.for_agent(self.agent)
 
     def _sample_specs(self) -> list:
         """The catalogue objects of a fresh scene (scene object index = list index)."""
@@ -367,118 +348,6 @@ class ClutterTableEnv(BaseEnv):
         """The task's :class:`ClutterScene` fields (targets, relation ...), ``new`` = old → exported index."""
         raise NotImplementedError
 
-    def _drop_pile(self, indices: list[int], center=None) -> None:
-        """Release the objects ``indices`` a few at a time just above a pile at ``center`` (default
-        ``pile_center``), settling after each batch.
-
-        Objects that rolled out of the pile region are dropped again (up to ``redrop_rounds`` times);
-        any still outside afterwards are removed, so ``objects_initial`` may be below ``num_objects``.
-        """
-        center = np.asarray(self.pile_center if center is None else center, dtype=np.float64)
-        order = [int(indices[i]) for i in self._rng.permutation(len(indices))]
-        for _ in range(1 + self.redrop_rounds):
-            for start in range(0, len(order), self.drop_batch):
-                self._drop_batch(order[start: start + self.drop_batch], center)
-            order = [i for i in self._outside_pile() if i in indices]
-            if not order:
-                return
-
-    def _scatter(self, indices: list[int], center, radius: float, gap: float = 0.02) -> None:
-        """Lay the objects ``indices`` out apart from each other in a disc (A²'s place scenes).
-
-        Each object gets a random xy whose bounding circle keeps ``gap`` metres from the others
-        (rejection sampling) and a random yaw, and is released from just above the table in its
-        upright (catalogue) orientation; then all settle. When 50 tries find no free spot, it goes on
-        the best one found, released above the objects it would overlap (overlapping bodies would be
-        pushed apart violently by the solver and fly off).
-        """
-        center = np.asarray(center, dtype=np.float64)
-        placed: list[tuple[np.ndarray, float, float]] = []  # (xy, radius, top z)
-        for i in [int(indices[k]) for k in self._rng.permutation(len(indices))]:
-            spec = self.specs[i]
-            r = 0.5 * float(np.hypot(spec.size[0], spec.size[1]))
-            best, best_clear = None, -np.inf
-            for _ in range(50):
-                xy = center + radius * np.sqrt(self._rng.uniform()) * self._unit(self._rng.uniform(0, 2 * np.pi))
-                clear = min((np.linalg.norm(xy - p) - r - rp for p, rp, _ in placed), default=np.inf)
-                if clear > best_clear:
-                    best, best_clear = xy, clear
-                if clear >= gap:
-                    break
-            base = max((top for p, rp, top in placed if np.linalg.norm(best - p) < r + rp), default=0.0)
-            z = base + 0.5 * spec.size[2] + self.drop_clearance
-            placed.append((best, r, z + 0.5 * spec.size[2]))
-            yaw = self._rng.uniform(-np.pi, np.pi)
-            self._set_kinematic(i, False)
-            self.objects[i].set_pose(sapien.Pose(p=[best[0], best[1], z],
-                                                 q=[np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]))
-            self.objects[i].set_linear_velocity(torch.zeros(1, 3))
-            self.objects[i].set_angular_velocity(torch.zeros(1, 3))
-        self.settle()
-
-    @staticmethod
-    def _unit(angle: float) -> np.ndarray:
-        return np.array([np.cos(angle), np.sin(angle)])
-
-    def _drop_batch(self, batch: list[int], center: np.ndarray) -> None:
-        from scipy.spatial.transform import Rotation
-
-        top = self._pile_top()
-        placed: list[tuple[np.ndarray, float, float]] = []  # (xy, radius, z) of this batch
-        for i in batch:
-            radius = bounding_radius(self.specs[i])
-            xy = center + self.pile_radius * np.sqrt(self._rng.uniform()) * self._unit(
-                self._rng.uniform(0, 2 * np.pi))
-            z = top + radius + self.drop_clearance
-            for xy_o, r_o, z_o in placed:  # stack above batch-mates it would overlap
-                if np.linalg.norm(xy - xy_o) < radius + r_o:
-                    z = max(z, z_o + r_o + radius + self.drop_clearance)
-            placed.append((xy, radius, z))
-            q_xyzw = Rotation.random(random_state=self._rng).as_quat()
-            self._set_kinematic(i, False)
-            self.objects[i].set_pose(sapien.Pose(p=[xy[0], xy[1], z], q=[q_xyzw[3], *q_xyzw[:3]]))
-            self.objects[i].set_linear_velocity(torch.zeros(1, 3))
-            self.objects[i].set_angular_velocity(torch.zeros(1, 3))
-        self.settle()
-
-    def _outside_pile(self) -> list[int]:
-        """Objects on the table that ended off the table or outside the region around ``view_center``."""
-        c = np.asarray(self.view_center)
-        out = []
-        for i in self.on_table():
-            p = self.objects[i].pose.p[0].numpy()
-            if p[2] < OFF_TABLE_Z or np.linalg.norm(p[:2] - c) > self.on_table_max_dist:
-                out.append(i)
-        return out
-
-    def _pile_top(self) -> float:
-        """Highest point (m) of the objects already on the table, 0 for an empty table."""
-        tops = [0.0]
-        for i in self.on_table():
-            if not self._is_parked(i):
-                tops.append(float(self.objects[i].pose.p[0, 2]) + bounding_radius(self.specs[i]))
-        return max(tops)
-
-    def _remove_fallen(self) -> None:
-        for i in self._outside_pile():
-            self.remove_object(i)
-
-    # ------------------------------------------------------------------ physics helpers
-    def settle(self, max_steps: int | None = None) -> int:
-        """Step physics (robot holding its pose) until every object on the table is static.
-
-        Returns the number of physics steps taken.
-        """
-        max_steps = self.settle_max_steps if max_steps is None else max_steps
-        live = [o for i, o in enumerate(self.objects) if i not in self.removed and not self._is_parked(i)]
-        for step in range(1, max_steps + 1):
-            self.scene.step()
-            if step % 10 == 0 and all(
-                float(torch.linalg.norm(o.linear_velocity[0])) < self.settle_lin_vel
-                and float(torch.linalg.norm(o.angular_velocity[0])) < self.settle_ang_vel for o in live):
-                return step
-        return max_steps
-
     def get_obs(self, info: dict | None = None, **kwargs):
         """ManiSkill's observation less its empty ``sensor_data`` dict (the point cloud replaces it)."""
         obs = super().get_obs(info, **kwargs)
@@ -510,68 +379,9 @@ class ClutterTableEnv(BaseEnv):
     def object_heights(self) -> np.ndarray:
         return np.array([float(o.pose.p[0, 2]) for o in self.objects])
 
-    def _contacts(self, involving=None):
-        """(entity a, entity b, force N) of the current contacts; with ``involving`` (a set of entities),
-        only the contacts that touch one of them (the impulses of the others are never summed)."""
-        dt = self.scene.timestep
-        for c in self.scene.px.get_contacts():
-            a, b = c.bodies[0].entity, c.bodies[1].entity
-            if involving is not None and a not in involving and b not in involving:
-                continue
-            yield a, b, contact_force(c, dt)
-
-    def contacts_of(self, i: int, min_force: float = 0.05) -> dict[str, float]:
-        """Contact forces (N) on scene object ``i``, summed per partner.
-
-        Partners: ``"table"``, ``"ground"``, ``"finger"`` (either Panda finger), ``"robot"`` (any other
-        robot link) and ``"obj<j>"`` for scene object ``j``. Resting contacts count (their impulse
-        carries the weight), so this is meaningful on a settled scene.
-        """
-        me = self.objects[i]._objs[0]
-        table, ground = self.table_scene.table._objs[0], self.table_scene.ground._objs[0]
-        robot = {link._objs[0].entity for link in self.agent.robot.get_links()}
-        out: dict[str, float] = {}
-        for a, b, f in self._contacts({me}):
-            other = b if a is me else a if b is me else None
-            if other is None or f < min_force:
-                continue
-            if other is table:
-                key = "table"
-            elif other is ground:
-                key = "ground"
-            elif other in self._finger_entities:
-                key = "finger"
-            elif other in robot:
-                key = "robot"
-            elif other in self._object_entities:
-                key = f"obj{self._object_entities[other]}"
-            else:
-                continue
-            out[key] = out.get(key, 0.0) + f
-        return out
-
     def object_vertices(self, i: int) -> np.ndarray:
         """World-frame vertices (M, 3), m, of scene object ``i``'s collision shapes."""
         return np.asarray(self.objects[i].get_first_collision_mesh(to_world_frame=True).vertices)
-
-    def palm_contact_force(self) -> float:
-        """Largest contact force (N) on the hand body (not the fingers) against a scene object."""
-        worst = 0.0
-        for a, b, f in self._contacts({self._hand_entity}):
-            if a in self._object_entities or b in self._object_entities:
-                worst = max(worst, f)
-        return worst
-
-    def objects_between_fingers(self, min_force: float = 0.5) -> list[int]:
-        """Scene object indices touched by both fingers with at least ``min_force`` N each."""
-        touched: list[dict[int, float]] = [{}, {}]
-        for a, b, f in self._contacts(set(self._finger_entities)):
-            for k, finger in enumerate(self._finger_entities):
-                other = b if a is finger else a if b is finger else None
-                if other is not None and other in self._object_entities and f >= min_force:
-                    idx = self._object_entities[other]
-                    touched[k][idx] = touched[k].get(idx, 0.0) + f
-        return sorted(set(touched[0]) & set(touched[1]))
 
     def _set_robot(self, qpos: np.ndarray) -> None:
         q = torch.as_tensor(qpos, dtype=torch.float32)[None]
@@ -585,11 +395,10 @@ class ClutterTableEnv(BaseEnv):
         return sapien.Pose(p=(PARKING_ORIGIN + [0.3 * i, 0.0, 0.0]).tolist())
 
     def _set_kinematic(self, i: int, kinematic: bool) -> None:
-        for body in self.objects[i]._bodies:
-            body.kinematic = kinematic
+        set_kinematic(self.objects[i], kinematic)
 
     def _is_parked(self, i: int) -> bool:
-        return bool(self.objects[i]._bodies[0].kinematic)
+        return is_kinematic(self.objects[i])
 
     def remove_object(self, i: int) -> None:
         """Take scene object ``i`` out of the scene (A² drops it outside the workspace)."""

@@ -1,0 +1,46 @@
+"""The one place graspenvs reaches through ManiSkill's structs to the SAPIEN objects of its one scene.
+
+ManiSkill 3 wraps every SAPIEN object in a batched struct (``Actor``, ``Link``, ``ArticulationJoint``)
+that holds one SAPIEN object per parallel scene in a list, ``_objs`` (and, for actors and links, the
+PhysX rigid bodies in ``_bodies``). It has no public accessor for "the SAPIEN object of scene 0" — its
+own code reads these lists, and the struct's ``kinematic`` property is commented out
+(``mani_skill/utils/structs/base.py``, mani-skill 3.0) — so contact queries (which compare PhysX
+entities), the joint drives and the kinematic switch take them here. graspenvs tasks hold exactly one
+scene (CPU backend, ``num_envs=1``), so index 0 is the whole truth. A ManiSkill upgrade that renames
+these fields breaks this module only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import sapien
+
+__all__ = ["entity", "is_kinematic", "rigid_bodies", "scene_object", "set_kinematic"]
+
+
+def scene_object(struct: Any) -> Any:
+    """The SAPIEN object behind a ManiSkill struct in the only scene: an ``Actor``'s ``sapien.Entity``,
+    a ``Link``'s ``PhysxArticulationLinkComponent``, an ``ArticulationJoint``'s ``PhysxArticulationJoint``."""
+    return struct._objs[0]
+
+
+def entity(struct: Any) -> sapien.Entity:
+    """The ``sapien.Entity`` of an ``Actor`` or ``Link`` (what PhysX contacts report as ``body.entity``)."""
+    obj = scene_object(struct)
+    return obj if isinstance(obj, sapien.Entity) else obj.entity
+
+
+def rigid_bodies(actor: Any) -> list:
+    """The PhysX rigid-body components of an ``Actor`` (one per scene: here one)."""
+    return list(actor._bodies)
+
+
+def set_kinematic(actor: Any, kinematic: bool) -> None:
+    """Make an actor kinematic (unmoved by physics, e.g. parked out of view) or dynamic again."""
+    for body in rigid_bodies(actor):
+        body.kinematic = kinematic
+
+
+def is_kinematic(actor: Any) -> bool:
+    return bool(rigid_bodies(actor)[0].kinematic)
