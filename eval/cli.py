@@ -23,7 +23,8 @@ import argparse
 import sys
 
 from eval.config import BENCHMARK_SEED, DEFAULT_CAMERA_SIZE, EvalConfig
-from eval.run import load_result_summary, run_eval
+from eval.results import load_result_summary
+from eval.run import run_eval
 from grasp_models.registry import proposer_names
 from graspenvs.cases import ENV_IDS
 from policies.registry import policy_names

@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 
 from eval.config import EvalConfig
-from eval.run import load_result_summary, run_eval
+from eval.results import load_result_summary
+from eval.run import run_eval
 from eval.table import print_table4, table4_markdown
 from grasp_models.registry import proposer_names
 from policies.registry import policy_names

@@ -25,7 +25,7 @@ from eval.table import print_results
 from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE
 from graspenvs.objects import load_catalogue
 
-__all__ = ["load_result_summary", "run_eval"]
+__all__ = ["run_eval"]
 
 
 def _episode_specs(args: EvalConfig) -> list[EpisodeSpec]:
@@ -90,20 +90,6 @@ def run_eval(args: EvalConfig) -> dict[str, Any]:
     write_summary(out, summary)
     print_results(summary, f"{args.task} / {args.split} — policy {args.policy}, proposer {args.proposer}")
     print(f"episodes: {out / 'episodes.jsonl'}   summary: {out / 'summary.json'}")
-    return summary
-
-
-def load_result_summary(path: str | Path) -> dict[str, Any]:
-    """A result dir's summary, recomputed from its episode records (the summary file may be stale or absent)."""
-    out = Path(path)
-    if not (out / "episodes.jsonl").exists():
-        raise FileNotFoundError(f"{out} is not a result dir (no episodes.jsonl); run graspenvs-eval --out {out} first")
-    log = EpisodeLog(out)
-    records = log.load()
-    if not records:
-        raise ValueError(f"{out} has no finished episodes yet")
-    summary = summarise(records)
-    summary.update({k: records[0].get(k) for k in ("task", "split", "policy", "proposer")})
     return summary
 
 

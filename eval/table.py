@@ -6,17 +6,18 @@ interval is the Wilson interval on pooled episodes. Plain text renders fine with
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from rich import box
 from rich.console import Console
 from rich.table import Table
 
-__all__ = ["fmt_rate_ci", "print_results", "results_table"]
+__all__ = ["fmt_num", "fmt_pct", "fmt_rate_ci", "markdown_table", "print_results", "results_table"]
 
 
-def _pct(x: float | None) -> str:
+def fmt_pct(x: float | None) -> str:
+    """``0.867`` → ``"86.7%"``; ``"-"`` when undefined."""
     return "-" if x is None else f"{100.0 * x:.1f}%"
 
 
@@ -28,8 +29,17 @@ def fmt_rate_ci(rate: float | None, ci: Any) -> str:
     return f"{100.0 * rate:.1f}% [{100.0 * lo:.1f}, {100.0 * hi:.1f}]"
 
 
-def _num(x: float | None, digits: int = 2) -> str:
+def fmt_num(x: float | None, digits: int = 2) -> str:
+    """A number with ``digits`` decimals; ``"-"`` when undefined."""
     return "-" if x is None else f"{x:.{digits}f}"
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]], align: Sequence[str] | None = None) -> str:
+    """A Markdown table (``|`` in cells escaped); ``align`` per column: "left" (default) or "right"."""
+    marks = ["---:" if a == "right" else "---" for a in (align or ["left"] * len(header))]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(marks) + "|"]
+    lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |" for row in rows]
+    return "\n".join(lines)
 
 
 def _row(name: str, m: Mapping[str, Any]) -> list[str]:
@@ -37,11 +47,11 @@ def _row(name: str, m: Mapping[str, Any]) -> list[str]:
         name,
         str(m.get("episodes", 0)),
         fmt_rate_ci(m.get("success_rate"), m.get("success_ci95", (0.0, 1.0))),
-        _num(m.get("planning_steps_success")),
-        _num(m.get("planning_steps_all")),
-        _pct(m.get("grasp_success_rate")),
-        _pct(m.get("declutter_rate")),
-        _num(m.get("wall_time_s"), 1),
+        fmt_num(m.get("planning_steps_success")),
+        fmt_num(m.get("planning_steps_all")),
+        fmt_pct(m.get("grasp_success_rate")),
+        fmt_pct(m.get("declutter_rate")),
+        fmt_num(m.get("wall_time_s"), 1),
     ]
 
 
@@ -93,9 +103,9 @@ def table4_cell(summary: Mapping[str, Any] | None, with_ci: bool = False) -> str
     if summary is None:
         return ""
     rate = summary.get("success_rate")
-    text = fmt_rate_ci(rate, summary.get("success_ci95", (0.0, 1.0))) if with_ci else _pct(rate)
+    text = fmt_rate_ci(rate, summary.get("success_ci95", (0.0, 1.0))) if with_ci else fmt_pct(rate)
     if summary.get("task") != "place":
-        text += f" / {_num(summary.get('planning_steps_success'))}"
+        text += f" / {fmt_num(summary.get('planning_steps_success'))}"
     return text
 
 
@@ -144,6 +154,5 @@ def print_table4(summaries: list[Mapping[str, Any]], with_ci: bool = False, cons
 
 def table4_markdown(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> str:
     """The A² Table-4 layout (:func:`table4_rows`) as a Markdown table."""
-    lines = ["| " + " | ".join(TABLE4_COLUMNS) + " |", "|---|---|---|---:|---:|"]
-    lines += ["| " + " | ".join(r) + " |" for r in table4_rows(summaries, with_ci)]
-    return "\n".join(lines) + "\n"
+    align = ["left", "left", "left", "right", "right"]
+    return markdown_table(TABLE4_COLUMNS, table4_rows(summaries, with_ci), align) + "\n"
