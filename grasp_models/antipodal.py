@@ -49,6 +49,11 @@ from grasp_models.pointcloud import (
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet, frame_from_axes
 
 _W_ANTIPODAL, _W_VERTICAL, _W_SUPPORT, _W_CLEARANCE = 0.35, 0.30, 0.20, 0.15
+_SUPPORT_FULL_POINTS = 20.0    # object points between the pads that give full support (score term 1)
+_CLEARANCE_HALF_POINTS = 10.0  # cloud points near the hand that halve the clearance term
+_GATHER_ELEMENTS = 2e6         # pairs × points per chunk of the near-hand gather (memory bound, ~24 MB)
+_Y_MARGIN = 0.03               # m beyond half the widest opening that the gather keeps along the closing axis
+_VERTICAL_AXIS_EPS = 1e-3      # a closing axis this close to vertical takes world x for its in-plane basis
 
 
 class AntipodalProposer:
@@ -344,32 +349,31 @@ class AntipodalProposer:
         uniq.sort()
         return out_p[uniq], out_q[uniq], out_cp[uniq], out_cq[uniq]
 
-    def _evaluate(self, P, is_obj, p, q, cos_p, cos_q, group):
-        """Expand pairs into approach × depth grasps, collision-check and score them."""
-        n_pairs = len(p)
+    @staticmethod
+    def _pair_frames(p: np.ndarray, q: np.ndarray):
+        """Per contact pair: centre, closing axis c (p → q), in-plane basis u (the most top-down
+        direction ⟂ c; world x where c is vertical), v = c × u, and the distance p–q (m)."""
         mid = 0.5 * (p + q)
         dist = np.linalg.norm(q - p, axis=1)
         c = (q - p) / dist[:, None]
-        width = np.minimum(dist + self.width_margin, self.max_width)
-        # In-plane basis: u = most top-down direction ⟂ c, v = c × u.
         down = np.array([0.0, 0.0, -1.0])
         u = down - (c @ down)[:, None] * c
-        un = np.linalg.norm(u, axis=1)
-        vertical_c = un < 1e-3
+        vertical_c = np.linalg.norm(u, axis=1) < _VERTICAL_AXIS_EPS
         alt = np.array([1.0, 0.0, 0.0])
         u[vertical_c] = alt - (c[vertical_c] @ alt)[:, None] * c[vertical_c]
         u /= np.linalg.norm(u, axis=1, keepdims=True)
-        v = np.cross(c, u)
+        return mid, c, u, np.cross(c, u), dist
 
-        phis = 2.0 * np.pi * np.arange(self.num_approaches) / self.num_approaches
-        # Scene points near each pair centre, in the pair frame (y along c; u, v span the approach plane).
+    def _points_near_pairs(self, P: np.ndarray, mid, c, u, v):
+        """Scene points within reach of each pair's hand (any approach, any depth offset), in the pair
+        frame: (pair index, point index, y along c, u, v coordinates), chunked to bound memory."""
         depth_max = max(abs(d) for d in self.depth_offsets)
         r_xz = self.hand.bounding_radius_xz() + depth_max + 1e-6
-        y_max = max(self.hand.max_half_y, 0.5 * self.max_width + 0.03)
+        y_max = max(self.hand.max_half_y, 0.5 * self.max_width + _Y_MARGIN)
         own_l, pt_l, ly_l, lu_l, lv_l = [], [], [], [], []
         P32 = P.astype(np.float32)
-        chunk = max(1, int(2e6 // max(len(P), 1)))
-        for s0 in range(0, n_pairs, chunk):
+        chunk = max(1, int(_GATHER_ELEMENTS // max(len(P), 1)))
+        for s0 in range(0, len(c), chunk):
             sl = slice(s0, s0 + chunk)
             m = len(c[sl])
             axes = np.concatenate([c[sl], u[sl], v[sl]]).astype(np.float32)  # (3m, 3)
@@ -383,8 +387,22 @@ class AntipodalProposer:
             ly_l.append(ly[o, t])
             lu_l.append(lu[o, t])
             lv_l.append(lv[o, t])
-        own, pt = np.concatenate(own_l), np.concatenate(pt_l)
-        ly, lu, lv = np.concatenate(ly_l), np.concatenate(lu_l), np.concatenate(lv_l)
+        return tuple(np.concatenate(x) for x in (own_l, pt_l, ly_l, lu_l, lv_l))
+
+    def _evaluate(self, P, is_obj, p, q, cos_p, cos_q, group):
+        """Expand pairs into approach × depth grasps, collision-check and score them.
+
+        For each of ``num_approaches`` approach directions in the plane ⟂ the closing axis and each
+        depth offset (tried in order until one works): the hand must clear the table, hit no cloud
+        point, and hold ≥ ``min_points_in_grasp`` object points between its pads. Score: the weighted
+        sum of antipodality (contact normals within the friction cone), verticality of the approach,
+        support (points between the pads, saturating at ``_SUPPORT_FULL_POINTS``) and clearance
+        (fewer points near the hand).
+        """
+        n_pairs = len(p)
+        mid, c, u, v, dist = self._pair_frames(p, q)
+        width = np.minimum(dist + self.width_margin, self.max_width)
+        own, pt, ly, lu, lv = self._points_near_pairs(P, mid, c, u, v)
         obj_pt = is_obj[pt]
         w_pt = width[own].astype(np.float32)
 
@@ -392,7 +410,7 @@ class AntipodalProposer:
         cos_t = np.cos(self.cone_half_angle)
         antipodal = np.clip((np.minimum(cos_p, cos_q) - cos_t) / (1.0 - cos_t), 0.0, 1.0)
         depths = [d for d in self.depth_offsets if PAD_Z_MIN <= -d <= PAD_Z_MAX]  # contacts on the pads
-        for phi in phis:
+        for phi in 2.0 * np.pi * np.arange(self.num_approaches) / self.num_approaches:
             cphi, sphi = np.cos(phi), np.sin(phi)
             a = cphi * u + sphi * v  # approach (TCP +z)
             ok_dir = a[:, 2] <= self.max_approach_z
@@ -426,8 +444,8 @@ class AntipodalProposer:
                 if not good.any():
                     continue
                 pending &= ~good
-                support = np.minimum(n_reg / 20.0, 1.0)
-                clearance = 1.0 / (1.0 + n_near / 10.0)
+                support = np.minimum(n_reg / _SUPPORT_FULL_POINTS, 1.0)
+                clearance = 1.0 / (1.0 + n_near / _CLEARANCE_HALF_POINTS)
                 score = (_W_ANTIPODAL * antipodal + _W_VERTICAL * vertical + _W_SUPPORT * support
                          + _W_CLEARANCE * clearance)
                 res_pos.append(pos[good])
