@@ -8,6 +8,7 @@ keeps the K best-scored, and executes the chosen one through the underlying env.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -15,6 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from graspenvs.grasp_set import GraspSet
+from graspenvs.gym_env import INSTRUCTION_CHARSET, INSTRUCTION_MAX_LENGTH
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposals import (
     FEATURE_LIMIT,
@@ -24,7 +26,6 @@ from graspenvs.proposals import (
     sample_scene_points,
     top_scored,
 )
-from graspenvs.text_embedding import EMBEDDING_DIM, embed_instruction
 
 ON_MASKED = ("error", "fail")
 
@@ -44,10 +45,12 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                       :func:`graspenvs.proposals.sample_scene_points`):
                                       x y z (m, world), r g b (0–1)
     point_mask       (M,) f32         1 for a real point
-    instruction      (384,) f32       :func:`graspenvs.text_embedding.embed_instruction` (MiniLM) of
-                                      the clause for the current phase (pick-n-place: the
-                                      pick clause, then the place clause;
-                                      :func:`graspenvs.language.instruction_for_phase`)
+    instruction      Text, or (D,) f32  the clause for the current phase (pick-n-place: the pick
+                                      clause, then the place clause;
+                                      :func:`graspenvs.language.instruction_for_phase`); with
+                                      ``instruction_encoder`` its (D,) embedding, e.g.
+                                      :func:`policies.text_embedding.embed_instruction` (MiniLM,
+                                      D = 384) — what SB3's vector policies need
     ================ ================ =========================================================
 
     Action: ``Discrete(K)``. Reward, termination and truncation: the underlying task's (1.0 on
@@ -73,15 +76,20 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         num_points: M.
         on_masked: ``"error"`` or ``"fail"`` (see above).
         max_invalid: failed decisions per episode before truncation (``on_masked="fail"``).
+        instruction_encoder: text → (D,) float vector with values in [-1, 1] (D is read from one call
+            at construction); None keeps the clause as text. graspenvs ships no pretrained weights:
+            the MiniLM encoder is :func:`policies.text_embedding.embed_instruction`.
     """
 
     # metadata (render modes, fps): the wrapped env's, so "human" is offered only where a display is.
 
     def __init__(self, env: gym.Env, proposer, place_proposer=None, num_proposals: int = 64,
-                 num_points: int = 512, on_masked: str = "fail", max_invalid: int = 8):
+                 num_points: int = 512, on_masked: str = "fail", max_invalid: int = 8,
+                 instruction_encoder: Callable[[str], np.ndarray] | None = None):
         gym.utils.RecordConstructorArgs.__init__(
             self, proposer=proposer, place_proposer=place_proposer, num_proposals=num_proposals,
-            num_points=num_points, on_masked=on_masked, max_invalid=max_invalid)
+            num_points=num_points, on_masked=on_masked, max_invalid=max_invalid,
+            instruction_encoder=instruction_encoder)
         gym.Wrapper.__init__(self, env)
         if num_proposals < 1 or num_points < 1:
             raise ValueError(f"num_proposals and num_points must be >= 1, got {num_proposals}, {num_points}")
@@ -91,12 +99,18 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.num_proposals, self.num_points = num_proposals, num_points
         self.on_masked, self.max_invalid = on_masked, max_invalid
         k, m = num_proposals, num_points
+        self.instruction_encoder = instruction_encoder
+        if instruction_encoder is None:
+            text_space: spaces.Space = spaces.Text(INSTRUCTION_MAX_LENGTH, min_length=0, charset=INSTRUCTION_CHARSET)
+        else:
+            dim = int(np.asarray(instruction_encoder("give me the object")).shape[-1])
+            text_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
         self.observation_space = spaces.Dict({
             "proposals": spaces.Box(-FEATURE_LIMIT, FEATURE_LIMIT, (k, PROPOSAL_DIM), np.float32),
             "proposal_mask": spaces.Box(0.0, 1.0, (k,), np.float32),
             "points": spaces.Box(-FEATURE_LIMIT, FEATURE_LIMIT, (m, 6), np.float32),
             "point_mask": spaces.Box(0.0, 1.0, (m,), np.float32),
-            "instruction": spaces.Box(-1.0, 1.0, (EMBEDDING_DIM,), np.float32),  # unit length
+            "instruction": text_space,
         })
         self.action_space = spaces.Discrete(k)
         self._rng = np.random.default_rng()
@@ -121,13 +135,15 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         mask = np.zeros(k, dtype=np.float32)
         mask[:n] = 1.0
         points, point_mask = sample_scene_points(obs, self.num_points, self._rng)
+        clause = instruction_for_phase(obs["instruction"], info.get("phase", "grasp"))
+        text = clause if self.instruction_encoder is None else \
+            np.asarray(self.instruction_encoder(clause), dtype=np.float32)
         self._last_out = {"proposals": feats, "proposal_mask": mask, "points": points, "point_mask": point_mask,
-                          "instruction": embed_instruction(instruction_for_phase(obs["instruction"],
-                                                                                 info.get("phase", "grasp")))}
+                          "instruction": text}
         return self._copy_last()
 
-    def _copy_last(self) -> dict[str, np.ndarray]:
-        return {key: value.copy() for key, value in self._last_out.items()}
+    def _copy_last(self) -> dict[str, Any]:
+        return {key: value if isinstance(value, str) else value.copy() for key, value in self._last_out.items()}
 
     def _info(self, info: dict[str, Any], invalid: bool) -> dict[str, Any]:
         return {**info, "num_proposals": len(self.proposals), "invalid_choice": invalid}

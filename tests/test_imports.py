@@ -77,3 +77,12 @@ def test_no_import_circles_in_the_package():
     assert {"eval.cli", "eval.run", "policies.registry", "grasp_models.registry"} <= set(graph)
     assert "eval.run" in graph["eval.matrix"]  # the scan sees imports
     assert circles(graph) == []
+
+
+def test_graspenvs_imports_no_other_package():
+    """The boundary of the package table (README "Layout"): graspenvs — envs, primitives, wrappers —
+    imports neither proposers, policies nor the evaluation, and so ships no pretrained weights."""
+    graph = import_graph()
+    leaks = {m: sorted(d for d in deps if d.split(".")[0] != "graspenvs")
+             for m, deps in graph.items() if m.split(".")[0] == "graspenvs"}
+    assert {m: d for m, d in leaks.items() if d} == {}

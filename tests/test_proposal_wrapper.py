@@ -9,7 +9,7 @@ import pytest
 from grasp_models.registry import make_place_proposer, make_proposer
 from graspenvs.proposal_wrapper import ProposalActionWrapper
 from graspenvs.proposals import PROPOSAL_DIM, proposal_features, top_scored
-from graspenvs.text_embedding import embed_instruction
+from policies.text_embedding import embed_instruction
 
 K = 16
 WIDE = 96  # more than the antipodal proposer's 64: the last rows are always masked
@@ -18,7 +18,7 @@ WIDE = 96  # more than the antipodal proposer's 64: the last rows are always mas
 def _wrapped(on_masked: str = "fail", num_objects: int = 5, k: int = K) -> ProposalActionWrapper:
     env = gym.make("graspenvs/ClutterPick-v0", num_objects=num_objects, camera_width=64, camera_height=64)
     return ProposalActionWrapper(env, make_proposer("antipodal"), num_proposals=k, num_points=128,
-                                 on_masked=on_masked)
+                                 on_masked=on_masked, instruction_encoder=embed_instruction)
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +48,7 @@ def test_observation_rows_are_the_proposals_executed(wenv):
     assert np.all(np.diff(wenv.proposals.scores) <= 0)  # best first
     assert obs["proposals"].shape == (K, PROPOSAL_DIM) and np.all(obs["proposals"][:n, 9] == 1)  # grasps
     assert np.allclose(obs["instruction"], embed_instruction(info["instruction"]))
+    assert wenv.observation_space["instruction"].shape == (384,)
     pts = obs["points"][obs["point_mask"] > 0]
     assert len(pts) == 128 and np.all(pts[:, 2] > 0.005)  # object points, not the table top
     # the chosen row is what the env executes: the same attempt through the base env lifts the same object
@@ -108,6 +109,8 @@ def test_place_phase_gets_place_candidates():
         obs, info = wenv.reset(seed=2)
         n = info["num_proposals"]
         assert n > 0 and np.all(obs["proposals"][:n, 9] == 0) and np.all(obs["proposals"][:n, 10:13].sum(1) == 1)
+        # without an encoder the instruction stays the clause text (graspenvs ships no pretrained weights)
+        assert obs["instruction"] == info["instruction"] and wenv.observation_space.contains(obs)
         _, _, terminated, truncated, info = wenv.step(0)
         assert terminated or truncated  # a place episode is one decision
     finally:

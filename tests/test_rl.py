@@ -11,11 +11,11 @@ from gymnasium import spaces
 from sb3_contrib import MaskablePPO
 
 from graspenvs.proposals import PROPOSAL_DIM
-from graspenvs.text_embedding import EMBEDDING_DIM
 from policies import make_policy
 from policies.alignment.checkpoint import load_checkpoint
 from policies.heuristic import FailedGraspMemory
 from policies.rl.network import MASKED_LOGIT, OBS_KEYS, ProposalSetPolicy, load_alignment_weights
+from policies.text_embedding import EMBEDDING_DIM
 
 K, M = 16, 64
 

@@ -38,8 +38,8 @@ import math
 import torch
 from torch import nn
 
-from graspenvs.text_embedding import EMBEDDING_DIM
 from policies.alignment.grounding import COLOUR_FEATURES
+from policies.text_embedding import EMBEDDING_DIM
 
 POSITION_SCALE = 0.2   # m: positions are divided by this before the MLPs
 INITIAL_RADII = (0.02, 0.05, 0.10, 0.20)  # m: one per attention head (spatial bias)

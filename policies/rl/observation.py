@@ -5,7 +5,7 @@ changes two things, so the network the agent trains is exactly :class:`policies.
 (and a behaviour-cloned checkpoint can initialise it):
 
 * ``instruction`` (384,) — the clause's MiniLM embedding **projected onto the seen sentences**
-  (:meth:`policies.alignment.grounding.SeenProjection.project`) instead of the raw embedding;
+  (:meth:`policies.alignment.grounding.SeenProjection.project`) instead of the wrapper's text;
 * ``colour`` (M, 2) — each observed point's match to the clause's colour name
   (:func:`policies.alignment.grounding.colour_match`; zeros without a colour word).
 
@@ -27,6 +27,7 @@ from graspenvs.language import instruction_for_phase
 from graspenvs.proposal_wrapper import ProposalActionWrapper
 from policies.alignment.grounding import COLOUR_FEATURES, grounded_text
 from policies.heuristic import FailedGraspMemory
+from policies.text_embedding import EMBEDDING_DIM
 
 
 class GroundedProposals(gym.Wrapper):
@@ -38,6 +39,7 @@ class GroundedProposals(gym.Wrapper):
         super().__init__(env)
         m = env.num_points
         self.observation_space = spaces.Dict({**env.observation_space.spaces,
+                                              "instruction": spaces.Box(-1.0, 1.0, (EMBEDDING_DIM,), np.float32),
                                               "colour": spaces.Box(0.0, 1.0, (m, COLOUR_FEATURES), np.float32)})
         self.memory = FailedGraspMemory()
         self._mask = np.zeros(env.num_proposals, dtype=bool)
