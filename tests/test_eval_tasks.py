@@ -44,7 +44,10 @@ def test_table_prints_the_a2_layout(place_result, tmp_path):
     assert "place" in done.stdout and "oracle" in done.stdout and "seen" in done.stdout
     assert "place candidates" in done.stdout and "antipodal" not in done.stdout  # no grasp proposer in a place
     missing = _run(["table", str(tmp_path / "nope")])
-    assert missing.returncode == 2 and "not a result dir" in missing.stderr
+    assert missing.returncode == 2 and "does not exist" in missing.stderr
+    (tmp_path / "empty").mkdir()
+    empty = _run(["table", str(tmp_path / "empty")])
+    assert empty.returncode == 2 and "has no episodes.jsonl" in empty.stderr
     twice = _run(["table", str(out), str(out)])
     assert twice.returncode == 2 and "two result dirs" in twice.stderr
 
