@@ -205,7 +205,7 @@ class EvaluatedProposer:
         base: any proposer with ``propose(points, normals=, segmentation=, rng=, colors=)``; it should
             return more than ``num_grasps`` grasps (``candidates`` in the registry).
         evaluator: a :class:`~grasp_models.evaluator.model.GraspEvaluator`, a checkpoint path, or
-            ``"default"`` (the shipped ``evaluator_v1.pt``); None keeps the base proposer's ranking.
+            ``"default"`` (the shipped ``evaluator_v2.pt``); None keeps the base proposer's ranking.
         constraints: the feasibility filter (default :class:`GraspConstraints`).
         refiner: a :class:`GeneticRefiner` (needs an evaluator) or None.
         num_grasps: K, the most grasps returned.

@@ -102,7 +102,7 @@ def make_proposer(name: str, **kwargs: Any):
     ``diffusion-raw`` loads the shipped checkpoint ``grasp_models/checkpoints/diffusion_v1.pt`` unless
     ``checkpoint=`` names another file. The composed ``diffusion`` / ``antipodal+eval`` take
     ``num_grasps``, ``candidates`` (raw samples asked of the base), ``evaluator`` (checkpoint path,
-    ``"default"`` = ``grasp_models/checkpoints/evaluator_v1.pt``, or None to keep the base ranking),
+    ``"default"`` = ``grasp_models/checkpoints/evaluator_v2.pt``, or None to keep the base ranking),
     ``refine`` (False: no genetic refinement), ``refiner`` / ``constraints`` / ``base`` (dicts of
     :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments), ``resample_below``
     (None: no second sampling round), ``min_score`` (None: no floor), ``seed``, ``threads``; other

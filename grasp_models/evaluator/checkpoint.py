@@ -7,10 +7,10 @@ from pathlib import Path
 from grasp_models.checkpoint_file import CheckpointKind
 from grasp_models.evaluator.model import GraspEvaluator
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "evaluator_v1.pt"
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "evaluator_v2.pt"
 EVALUATOR = CheckpointKind(
     "graspenvs-grasp-evaluator", 1, DEFAULT_CHECKPOINT, "grasp evaluator checkpoint",
     "regenerate it with `bash scripts/train_evaluator.sh`, or restore the shipped file with "
-    "`git checkout grasp_models/checkpoints/evaluator_v1.pt`", GraspEvaluator)
+    "`git checkout grasp_models/checkpoints/evaluator_v2.pt`", GraspEvaluator)
 save_evaluator = EVALUATOR.save  # (path, model, meta=None) -> weights digest
 load_evaluator = EVALUATOR.load  # (path=None) -> (model in eval mode, meta); clear errors when corrupt

@@ -10,7 +10,7 @@ antipodal score on its samples).
 Run::
 
     python -m grasp_models.evaluator.train --data data/evaluator/train \\
-        --val data/evaluator/val_seen data/evaluator/val_unseen --out grasp_models/checkpoints/evaluator_v1.pt
+        --val data/evaluator/val_seen data/evaluator/val_unseen --out grasp_models/checkpoints/evaluator_v2.pt
 """
 
 from __future__ import annotations
@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", nargs="+", default=["data/evaluator/train"], help="scene folders")
     ap.add_argument("--val", nargs="*", default=[])
-    ap.add_argument("--out", default="grasp_models/checkpoints/evaluator_v1.pt")
+    ap.add_argument("--out", default="grasp_models/checkpoints/evaluator_v2.pt")
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--lr", type=float, default=1e-3)
