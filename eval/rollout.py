@@ -37,7 +37,7 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
                 observer: EpisodeObserver | None = None) -> EpisodeRecord:
     """Run one episode of any task and return its record (see :mod:`eval.records`).
 
-    ``info["phase"]`` (absent in ClutterPick = "grasp") picks the proposer: ``proposer`` for grasps
+    ``info["phase"]`` picks the proposer: ``proposer`` for grasps
     (given only the points inside ``info["grasp_region"]`` when the task states one) and
     ``place_proposer`` for places (also given ``held_index``). ``observer`` (optional) is told about
     the reset, every step and the end (recordings, videos).
@@ -55,7 +55,7 @@ def run_episode(env: gym.Env, proposer, policy, spec: EpisodeSpec, policy_name: 
         observer.on_reset(obs, info, spec)
     while True:
         t_prop = time.perf_counter()
-        phase = info.get("phase", "grasp")
+        phase = info["phase"]
         counts: dict[str, int] = {}
         proposals = propose_for_phase(obs, info, proposer, place_proposer, rng, env.action_space, counts)
         if phase == "grasp":

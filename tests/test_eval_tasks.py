@@ -31,6 +31,9 @@ def test_place_eval_writes_place_records(place_result):
     recs = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
     assert len(recs) == 2 and all(r["task"] == "place" and r["attempts"] == 1 for r in recs)
     assert all(r["grasp_attempts"] == 0 and r["verdict"] is not None and r["relation"] for r in recs)
+    entries = [a for r in recs for a in r["attempt_log"]]  # one place entry per episode, no grasp fields
+    assert len(entries) == 2 and all(a["phase"] == "place" and "lifted_object" not in a and "success" in a
+                                     for a in entries)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["grasp_success_rate"] is None and summary["declutter_rate"] is None
     assert summary["planning_steps_all"] == 1.0

@@ -69,8 +69,7 @@ class ClutterPickEnv(ClutterTableEnv):
         self.instruction_meta = {"template": ins.template, "keyword": ins.keyword}
 
     def _reset_attempts(self) -> None:
-        self.attempts = 0
-        self.lifted_history = []
+        """The pick state a new episode starts from (``attempts`` / ``lifted_history``: the base's reset)."""
         self.last_outcome: GraspOutcome | None = None
         self.success = False
 
