@@ -98,12 +98,10 @@ class GraspConstraints:
         todo = np.flatnonzero(finite)
         if len(cloud) and len(todo):
             pt = np.ascontiguousarray(np.asarray(cloud, np.float32).T)
-            lo, hi = self.hand.local_bounds()
             for s in range(0, len(todo), CHECK_CHUNK):
                 sl = todo[s: s + CHECK_CHUNK]
                 lx, ly, lz = local_planes(pt, pos[sl], rot[sl])
-                near = ((lx >= lo[0]) & (lx <= hi[0]) & (ly >= lo[1]) & (ly <= hi[1])
-                        & (lz >= lo[2]) & (lz <= hi[2]))
+                near = self.hand.near_mask(lx, ly, lz)  # the (grasp, point) pairs that may touch the hand
                 flat = np.flatnonzero(near)
                 ci = flat // pt.shape[1]
                 x, y, z = lx.ravel()[flat], ly.ravel()[flat], lz.ravel()[flat]

@@ -126,13 +126,7 @@ class PandaHandModel:
         """Mask of points inside any hand box, from their TCP-frame coordinates as separate arrays
         (x, y, z in metres, each (P,)) and the opening ``w`` of each point's grasp (P,): the per-pair
         form the proposers' vectorised collision tests call on (grasp, point) pairs."""
-        ax = np.abs(x)
-        ay_rel = np.abs(y) - 0.5 * w  # offset outward from the pad face
-        hit = np.zeros(x.shape, dtype=bool)
-        for b in self.boxes:
-            yy = ay_rel if b.finger else y
-            hit |= (ax <= b.half_x) & (yy >= b.y_lo) & (yy <= b.y_hi) & (z >= b.z_lo) & (z <= b.z_hi)
-        return hit
+        return HandPairs(self, x, y, w).hits(z)
 
     @staticmethod
     def closing_region_mask(local: np.ndarray, widths: np.ndarray | float) -> np.ndarray:
@@ -140,18 +134,32 @@ class PandaHandModel:
         local = np.asarray(local, dtype=np.float64).reshape(-1, 3)
         return between_pads(local[:, 0], local[:, 1], local[:, 2], np.broadcast_to(widths, local[:, 0].shape))
 
-    def local_bounds(self, y_shift: float = 0.0, z_back: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """TCP-frame box (lo, hi), float32, holding every hand box and the closing region at any opening
-        ≤ ``PANDA_MAX_WIDTH``, widened by ``y_shift`` m along ±y (a re-centring of the jaw) and by ``z_back``
-        m towards −z (a retreat of the TCP along its approach), plus 0.1 mm."""
-        half_w = 0.5 * PANDA_MAX_WIDTH
-        x = max(b.half_x for b in self.boxes)
-        y = max(max(abs(b.y_lo), abs(b.y_hi)) + (half_w if b.finger else 0.0) for b in self.boxes)
-        z_lo = min(min(b.z_lo for b in self.boxes), PAD_Z_MIN)
-        z_hi = max(max(b.z_hi for b in self.boxes), PAD_Z_MAX)
-        lo = np.array([-x, -(y + y_shift), z_lo - z_back], dtype=np.float32) - 1e-4
-        hi = np.array([x, y + y_shift, z_hi], dtype=np.float32) + 1e-4
-        return lo, hi
+    def near_mask(self, lx: np.ndarray, ly: np.ndarray, lz: np.ndarray, y_shift: float = 0.0,
+                  z_back: float = 0.0) -> np.ndarray:
+        """Mask of TCP-frame points (coordinate arrays of any matching shape, float32) that may lie in a
+        hand box or the closing region at any opening ≤ ``PANDA_MAX_WIDTH``, with the jaw re-centred by
+        up to ``y_shift`` m along ±y and the TCP moved back by up to ``z_back`` m along its approach.
+
+        The union of two boxes (plus 0.1 mm): the finger region (|x| up to the widest finger box or pad,
+        the fingers' z span) and the body region (hand and wrist, |x| up to the wrist, behind the
+        fingers). A superset of every finer test; in clutter it holds about a third of the pairs of the
+        single box around the whole hand, whose width the wrist sets at every height.
+        """
+        fingers = [b for b in self.boxes if b.finger]
+        body = [b for b in self.boxes if not b.finger]
+        y = max(max(abs(b.y_lo), abs(b.y_hi)) + (0.5 * PANDA_MAX_WIDTH if b.finger else 0.0) for b in self.boxes)
+        y = np.float32(y + y_shift + 1e-4)
+        xf = np.float32(max([b.half_x for b in fingers] + [PAD_HALF_X]) + 1e-4)
+        zf_lo = np.float32(min([b.z_lo for b in fingers] + [PAD_Z_MIN]) - z_back - 1e-4)
+        zf_hi = np.float32(max([b.z_hi for b in fingers] + [PAD_Z_MAX]) + 1e-4)
+        ax = np.abs(lx)
+        near = (ax <= xf) & (lz >= zf_lo) & (lz <= zf_hi)
+        if body:
+            xb = np.float32(max(b.half_x for b in body) + 1e-4)
+            zb_lo = np.float32(min(b.z_lo for b in body) - z_back - 1e-4)
+            zb_hi = np.float32(max(b.z_hi for b in body) + 1e-4)
+            near |= (ax <= xb) & (lz >= zb_lo) & (lz <= zb_hi)
+        return near & (np.abs(ly) <= y)
 
     def min_world_z(self, positions: np.ndarray, rotations: np.ndarray, widths: np.ndarray) -> np.ndarray:
         """(K,) lowest world z reached by any hand box for grasps (K,3) positions, (K,3,3) rotations."""
@@ -185,6 +193,32 @@ class PandaHandModel:
             local = (points - positions[k]) @ rotations[k]
             out[k] = int(self.collision_mask(local, widths[k]).sum())
         return out
+
+
+class HandPairs:
+    """(grasp, point) pairs tested against the hand boxes, x and y once, z per query.
+
+    A grasp moved along its approach axis changes only the pairs' local z (a retreat by d raises every
+    point's z by d), so the depth refinement of a proposer tests the same x / y at several z:
+    :meth:`hits` repeats only the z comparisons. ``x``, ``y`` (P,) TCP-frame metres, ``w`` (P,) the
+    opening of each pair's grasp.
+    """
+
+    def __init__(self, hand: PandaHandModel, x: np.ndarray, y: np.ndarray, w: np.ndarray) -> None:
+        ax = np.abs(x)
+        ay_rel = np.abs(y) - 0.5 * w  # offset outward from the pad face
+        self._parts = []
+        for b in hand.boxes:
+            yy = ay_rel if b.finger else y
+            self._parts.append(((ax <= b.half_x) & (yy >= b.y_lo) & (yy <= b.y_hi), b.z_lo, b.z_hi))
+        self._shape = np.shape(x)
+
+    def hits(self, z: np.ndarray) -> np.ndarray:
+        """Mask (P,) of the pairs inside any hand box at TCP-frame heights ``z`` (P,)."""
+        hit = np.zeros(self._shape, dtype=bool)
+        for xy, lo, hi in self._parts:
+            hit |= xy & (z >= lo) & (z <= hi)
+        return hit
 
 
 def between_pads(x: np.ndarray, y: np.ndarray, z: np.ndarray, widths: np.ndarray) -> np.ndarray:

@@ -262,11 +262,13 @@ class EvaluatedProposer:
 
         def feasible(g: GraspSet) -> tuple[np.ndarray, ...]:
             ok = self.constraints.check(cloud, g.positions, g.rotations, g.widths).passed
-            return (g.positions[ok].copy(), g.rotations[ok].copy(), g.widths[ok].astype(np.float64),
-                    g.scores[ok].astype(np.float64))
+            pos, rot, width = g.positions[ok].copy(), g.rotations[ok].copy(), g.widths[ok].astype(np.float64)
+            # Object ids by this proposer's one rule (majority of the object points between the pads),
+            # whatever the base's own; computed once per grasp and carried through the stages.
+            return pos, rot, width, g.scores[ok].astype(np.float64), majority_object_ids(pts, seg, pos, rot, width)
 
         g = self.base.propose(pts, normals=normals, segmentation=seg, rng=rng, colors=colors)
-        pos, rot, width, score = feasible(g)
+        pos, rot, width, score, ids = feasible(g)
         self.last_stats = {"base": len(g), "feasible": len(pos)}
         resample = (self.resample_below is not None and self._can_focus and seg is not None
                     and self.evaluator is not None)
@@ -282,47 +284,45 @@ class EvaluatedProposer:
 
                 score = fitness(pos, rot, width) if len(pos) else np.zeros(0)
                 if resample:
-                    weak = self._weak_objects(pts, seg, pos, rot, width, score)
+                    weak = self._weak_objects(pts, seg, ids, score)
                     self.last_stats["resampled_objects"] = len(weak)
                     if len(weak):
                         g2 = self.base.propose(pts, normals=normals, segmentation=seg, rng=rng, colors=colors,
                                                anchor_objects=weak)
-                        p2, r2, w2, _ = feasible(g2)
+                        p2, r2, w2, _, i2 = feasible(g2)
                         self.last_stats["resampled_feasible"] = len(p2)
                         if len(p2):
                             pos, rot = np.concatenate([pos, p2]), np.concatenate([rot, r2])
                             width, score = np.concatenate([width, w2]), np.concatenate([score, fitness(p2, r2, w2)])
+                            ids = np.concatenate([ids, i2])
                 if self.refiner is not None and len(pos):
                     # The population: the best-scored grasps, spread over the objects like the final NMS
                     # (distance 0: nothing is a duplicate here), so weak objects' grasps get refined too.
-                    groups = (majority_object_ids(pts, seg, pos, rot, width)
-                              if self.balance_objects and seg is not None else None)
+                    groups = ids if self.balance_objects and seg is not None else None
                     top = grasp_nms(pos, rot, score, self.refiner.population, 0.0, 1.0, groups)
                     rest = np.setdiff1d(np.arange(len(pos)), top)
                     p2, r2, w2, s2, ga = self.refiner.refine(fitness, self.constraints, cloud, pos[top], rot[top],
                                                          width[top], score[top], rng)
                     pos, rot = np.concatenate([p2, pos[rest]]), np.concatenate([r2, rot[rest]])
                     width, score = np.concatenate([w2, width[rest]]), np.concatenate([s2, score[rest]])
+                    ids = np.concatenate([majority_object_ids(pts, seg, p2, r2, w2), ids[rest]])
                     self.last_stats.update(ga)
             finally:
                 if self.threads is not None:
                     torch.set_num_threads(prev)
         if self.min_score is not None and self.evaluator is not None and len(score) > self.min_keep:
             keep = score >= min(self.min_score, np.sort(score)[-self.min_keep])
-            pos, rot, width, score = pos[keep], rot[keep], width[keep], score[keep]
-        ids = majority_object_ids(pts, seg, pos, rot, width)
+            pos, rot, width, score, ids = pos[keep], rot[keep], width[keep], score[keep], ids[keep]
         sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos,
                         ids if self.balance_objects and seg is not None else None)
         self.last_stats["returned"] = len(sel)
         return GraspSet.from_matrices(pos[sel], rot[sel], width[sel], score[sel], ids[sel])
 
-    def _weak_objects(self, pts: np.ndarray, seg: np.ndarray, pos: np.ndarray, rot: np.ndarray,
-                      width: np.ndarray, score: np.ndarray) -> np.ndarray:
+    def _weak_objects(self, pts: np.ndarray, seg: np.ndarray, ids: np.ndarray, score: np.ndarray) -> np.ndarray:
         """Ids of the objects (≥ ``min_object_points`` points above the table) whose best scored grasp is
-        below ``resample_below``, or that have none."""
+        below ``resample_below``, or that have none; ``ids`` (K,) are the grasps' object ids."""
         above = pts[:, 2] >= TABLE_Z + TABLE_EPS
-        ids, counts = np.unique(seg[above & (seg >= 0)], return_counts=True)
-        objects = ids[counts >= self.min_object_points]
-        on = majority_object_ids(pts, seg, pos, rot, width)
-        best = np.array([score[on == o].max() if np.any(on == o) else -np.inf for o in objects])
+        objects, counts = np.unique(seg[above & (seg >= 0)], return_counts=True)
+        objects = objects[counts >= self.min_object_points]
+        best = np.array([score[ids == o].max() if np.any(ids == o) else -np.inf for o in objects])
         return objects[best < self.resample_below]

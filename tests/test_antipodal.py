@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from grasp_models import AntipodalProposer, PandaHandModel
-from grasp_models.panda_hand import PAD_Z_MAX
-from graspenvs.grasp_set import GraspSet, frame_from_axes
+from grasp_models.panda_hand import PAD_Z_MAX, HandPairs, between_pads
+from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet, frame_from_axes
 
 TABLE_CLEARANCE = 0.002
 CONE_DEG = np.degrees(np.arctan(0.5))
@@ -107,6 +107,32 @@ def test_hand_model_min_world_z_top_down():
     R2 = frame_from_axes(np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]]))
     z2 = hand.min_world_z(np.array([[0.0, 0.0, 0.05]]), R2, np.array([0.04]))
     assert z2[0] < 0.05 - 0.1
+
+
+def test_hand_near_mask_holds_every_box_and_pairs_match_hits():
+    """``near_mask`` (the proposers' cheap pre-filter) keeps every point that any finer test could
+    count, at any opening, re-centring shift and retreat within its bounds; ``HandPairs`` gives the
+    same hits as ``hits`` at each shifted height. Points are drawn densely around the hand, so a
+    box left out of the union would show up (the wrist's, the fingers' or the pads')."""
+    hand = PandaHandModel(include_wrist=True, padding=0.003)
+    rng = np.random.default_rng(0)
+    n = 200_000
+    x = rng.uniform(-0.12, 0.12, n).astype(np.float32)
+    y = rng.uniform(-0.25, 0.25, n).astype(np.float32)
+    z = rng.uniform(-0.25, 0.05, n).astype(np.float32)
+    w = rng.uniform(0.0, PANDA_MAX_WIDTH, n).astype(np.float32)
+    shift = rng.uniform(-0.04, 0.04, n).astype(np.float32)
+    back = rng.choice(np.array([0.0, 0.01, 0.02], np.float32), n)
+    near = hand.near_mask(x, y, z, y_shift=0.04, z_back=0.02)
+    ys, zs = y - shift, z + back  # the jaw re-centred by `shift`, the TCP moved back by `back`
+    counted = hand.hits(x, ys, zs, w) | between_pads(x, ys, zs, w)
+    assert counted.sum() > 10_000 and (~near).sum() > 10_000  # both sides are populated
+    assert not np.any(counted & ~near), "near_mask dropped a point a finer test counts"
+    # Without shifts the mask is tighter: some of the points above lie outside it.
+    assert (hand.near_mask(x, y, z) < near).any()
+    pairs = HandPairs(hand, x, y, w)
+    for d in (0.0, 0.01, 0.02):
+        np.testing.assert_array_equal(pairs.hits(z + np.float32(d)), hand.hits(x, y, z + np.float32(d), w))
 
 
 # ---------------------------------------------------------------------- proposer on single objects

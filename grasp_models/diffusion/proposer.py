@@ -42,7 +42,7 @@ from grasp_models.diffusion.points import (
     sample_model_points,
 )
 from grasp_models.grasp_ops import grasp_nms, majority_object_ids
-from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, PandaHandModel, local_planes
+from grasp_models.panda_hand import PAD_HALF_X, PAD_Z_MAX, PAD_Z_MIN, HandPairs, PandaHandModel, local_planes
 from grasp_models.pointcloud import validate_point_attributes, validate_points, voxel_downsample
 from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
@@ -231,9 +231,9 @@ class DiffusionProposer:
         in case ``pick_unseen_00`` 2 passed, 4 with the fallback (evaluator's best 0.42 → 0.76).
         Candidates are checked in descending score order, ``FILTER_CHUNK`` at a time, until
         ``FILTER_SURPLUS`` × ``num_grasps`` have passed (NMS then thins them). The hand-box test is the
-        proposer's main cost: each chunk first keeps only the (candidate, point) pairs inside a box that
-        bounds the hand in every refined pose (:meth:`_hand_bounds`, typically a few % of the pairs), and
-        every finer test and per-candidate reduction runs on those pairs.
+        proposer's main cost: each chunk first keeps only the (candidate, point) pairs that may lie in
+        the hand in any refined pose (:meth:`PandaHandModel.near_mask`, about 7 % of the pairs in a
+        15-object pile), and every finer test and per-candidate reduction runs on those pairs.
         """
         inside_box = np.all((pos >= WORKSPACE_LOW) & (pos <= WORKSPACE_HIGH), axis=1)
         above = pts[:, 2] >= TABLE_Z + TABLE_EPS
@@ -244,7 +244,6 @@ class DiffusionProposer:
             return idx[:0], pos[:0], width[:0]
         P32 = P.astype(np.float32)
         PT = np.ascontiguousarray(P32.T)
-        lo, hi = self._hand_bounds()
         out_i: list[np.ndarray] = []
         out_p: list[np.ndarray] = []
         out_w: list[np.ndarray] = []
@@ -253,7 +252,8 @@ class DiffusionProposer:
             sl = idx[s0: s0 + FILTER_CHUNK]
             c = len(sl)
             lx, ly, lz = local_planes(PT, pos[sl], rot[sl])                 # candidate-major (c, N) planes
-            near = (lz >= lo[2]) & (lz <= hi[2]) & (lx >= lo[0]) & (lx <= hi[0]) & (ly >= lo[1]) & (ly <= hi[1])
+            # Re-centring moves the jaw by at most half the widest opening along y; a retreat raises z.
+            near = self.hand.near_mask(lx, ly, lz, y_shift=0.5 * PANDA_MAX_WIDTH, z_back=max(self.retreats))
             flat = np.flatnonzero(near)
             ci = flat // len(P32)                                             # candidate column of each pair
             x, y, z = lx.ravel()[flat], ly.ravel()[flat], lz.ravel()[flat]
@@ -280,20 +280,25 @@ class DiffusionProposer:
         """Width refinement and the retreat tests for one chunk of ``c`` candidates at openings ``width``.
 
         ``x, y, z`` are the TCP-frame coordinates of the (candidate, point) pairs near the hand, ``ci``
-        each pair's candidate column; only ``pending`` candidates are tested. Returns the re-centred
-        positions (before the retreat), the refined openings and the retreat that passed (−1: none).
+        each pair's candidate column, ascending (the pairs come candidate-major); only ``pending``
+        candidates are tested. Returns the re-centred positions (before the retreat), the refined
+        openings and the retreat that passed (−1: none).
         """
         c = len(pos)
         pos_c = pos.copy()
         w_c = width.astype(np.float32)
+        ax = np.abs(x)
         if self.refine_width:
             # Centre the jaw on the cloud points between the pads and open it to their extent + margin.
-            inside = (np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w_c[ci]) & (z >= PAD_Z_MIN) & (z <= PAD_Z_MAX)
-            has = np.bincount(ci[inside], minlength=c) >= self.min_points_in_grasp
+            inside = (ax <= PAD_HALF_X) & (np.abs(y) < 0.5 * w_c[ci]) & (z >= PAD_Z_MIN) & (z <= PAD_Z_MAX)
+            ci_in, y_in = ci[inside], y[inside]
+            has = np.bincount(ci_in, minlength=c) >= self.min_points_in_grasp
             y_lo = np.full(c, np.inf, dtype=np.float32)
             y_hi = np.full(c, -np.inf, dtype=np.float32)
-            np.minimum.at(y_lo, ci[inside], y[inside])
-            np.maximum.at(y_hi, ci[inside], y[inside])
+            if len(ci_in):  # ci ascending: each candidate's pairs are one run
+                start = np.flatnonzero(np.r_[True, ci_in[1:] != ci_in[:-1]])
+                y_lo[ci_in[start]] = np.minimum.reduceat(y_in, start)
+                y_hi[ci_in[start]] = np.maximum.reduceat(y_in, start)
             with np.errstate(invalid="ignore"):  # candidates without points: inf − inf, masked by `has`
                 dy = np.where(has, 0.5 * (y_lo + y_hi), 0.0).astype(np.float32)
             w_c = np.where(has, np.clip(y_hi - y_lo + self.width_margin, 0.01, PANDA_MAX_WIDTH), w_c)
@@ -302,7 +307,8 @@ class DiffusionProposer:
             pos_c = pos_c + dy[:, None].astype(np.float64) * rot[:, :, 1]
         width_c = w_c.astype(np.float64)
         w_pair = w_c[ci]
-        between = (np.abs(x) <= PAD_HALF_X) & (np.abs(y) < 0.5 * w_pair)
+        between = (ax <= PAD_HALF_X) & (np.abs(y) < 0.5 * w_pair)
+        pairs = HandPairs(self.hand, x, y, w_pair)  # x / y box tests once; each retreat moves z only
         chosen = np.full(c, -1.0)
         pending = pending.copy()
         for d in self.retreats:
@@ -314,19 +320,10 @@ class DiffusionProposer:
             ok[cols] = self.hand.min_world_z(p_d, rot[cols], width_c[cols]) >= TABLE_Z + self.table_clearance
             if not ok.any():
                 continue
-            sel = ok[ci]
-            zd = z[sel] + np.float32(d)  # moving the TCP back by d raises every point's local z by d
-            hit = self.hand.hits(x[sel], y[sel], zd, w_pair[sel])
-            hit_c = np.bincount(ci[sel][hit], minlength=c) > 0
-            supp = between[sel] & (zd >= PAD_Z_MIN) & (zd <= PAD_Z_MAX)
-            n_in = np.bincount(ci[sel][supp], minlength=c)
+            zd = z + np.float32(d)  # moving the TCP back by d raises every point's local z by d
+            hit_c = np.bincount(ci[pairs.hits(zd)], minlength=c) > 0
+            n_in = np.bincount(ci[between & (zd >= PAD_Z_MIN) & (zd <= PAD_Z_MAX)], minlength=c)
             good = np.flatnonzero(ok & ~hit_c & (n_in >= self.min_points_in_grasp))
             chosen[good] = d
             pending[good] = False
         return pos_c, width_c, chosen
-
-    def _hand_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """TCP-frame box (lo, hi), float32, holding every hand box and the pads' sweep for any opening
-        ≤ ``PANDA_MAX_WIDTH``, before the width re-centring (|shift| ≤ ``PANDA_MAX_WIDTH``/2 along y) and
-        the depth retreat (a retreat d tests the points at local z + d); padding included."""
-        return self.hand.local_bounds(y_shift=0.5 * PANDA_MAX_WIDTH, z_back=max(self.retreats))
