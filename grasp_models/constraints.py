@@ -7,7 +7,11 @@ when every one of these holds (:meth:`GraspConstraints.check` reports each separ
 * ``width`` — the opening is within [``min_width``, ``PANDA_MAX_WIDTH``];
 * ``approach`` — the approach's world z-component is ≤ ``max_approach_z`` (0.3 as the antipodal
   proposer: from above down to 17° below horizontal; IK fails far more often beyond);
-* ``table`` — every hand box stays ``table_clearance`` above the table top;
+* ``table`` — every hand box stays ``table_clearance`` above the table top (the boxes unpadded: the
+  table plane is known exactly, the padding is for the cloud's noise; with the padded boxes the
+  fingertips of a tilted grasp had to stay ~6 mm up, and on low flat objects — the unseen cross
+  block, 2.2 cm tall — the grasps that physics lifts, 5–10 mm deeper than the sampled ones, all failed
+  it);
 * ``collision`` — no cloud point inside the :class:`~grasp_models.panda_hand.PandaHandModel` boxes
   (wrist included, padded by ``collision_padding``);
 * ``support`` — at least ``min_points_in_grasp`` cloud points between the finger pads.
@@ -64,6 +68,7 @@ class GraspConstraints:
         if self.min_points_in_grasp < 1:
             raise ValueError(f"min_points_in_grasp must be ≥ 1, got {self.min_points_in_grasp}")
         object.__setattr__(self, "_hand", PandaHandModel(include_wrist=True, padding=self.collision_padding))
+        object.__setattr__(self, "_bare_hand", PandaHandModel(include_wrist=True))
 
     @property
     def hand(self) -> PandaHandModel:
@@ -91,7 +96,7 @@ class GraspConstraints:
             "width": finite & (w >= self.min_width - 1e-9) & (w <= PANDA_MAX_WIDTH + 1e-9),
             "approach": finite & (rot[:, 2, 2] <= self.max_approach_z),
         }
-        masks["table"] = finite & (self.hand.min_world_z(np.nan_to_num(pos), np.nan_to_num(rot), np.nan_to_num(w))
+        masks["table"] = finite & (self._bare_hand.min_world_z(np.nan_to_num(pos), np.nan_to_num(rot), np.nan_to_num(w))
                                    >= TABLE_Z + self.table_clearance)
         collide = np.zeros(k, bool)
         support = np.zeros(k, np.int64)

@@ -33,6 +33,10 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
 * **Bounded drift.** A descendant may move at most ``max_shift`` m and ``max_turn_deg`` from the
   sample its lineage started at: the evaluator was trained on that neighbourhood (its data's "near"
   perturbations) and is not trusted far outside it.
+* **A depth line search first.** The evaluator's score of a sampled grasp on a low, flat object
+  rises steeply as it is moved down its approach (unseen cross block, case ``pick_unseen_00``: 0.69 →
+  0.91 at 6 mm deeper, and physics lifts the deeper ones while the sampled one slips), so every
+  individual is first tried at ``depth_steps`` deeper before the random generations.
 * **Infeasible children die** (fitness −∞): refinement never returns a grasp that violates a constraint.
 * **A child must be fitter by ``min_gain``** to replace its parent: the evaluator's score of one pose
   varies by a few hundredths with the crop's point subset, and without a margin the GA would climb
@@ -91,6 +95,11 @@ class GeneticRefiner:
         max_shift, max_turn_deg: bound of a lineage's drift from its original sample.
         mate_distance: m, parents farther apart are not recombined.
         min_gain: fitness margin a child needs to replace its parent.
+        depth_steps: m, before the generations every individual is tried moved this far along its own
+            approach (+ = deeper), and the fittest feasible shift replaces it (by ``min_gain``): a
+            deterministic line search for the commonest fault (a TCP sitting high on a low object),
+            which the random depth mutation finds in 3 generations only for some individuals. Deeper
+            only: a grasp too deep collides, and the base's filter already moves those back.
     """
 
     population: int = 64
@@ -104,6 +113,7 @@ class GeneticRefiner:
     max_turn_deg: float = 20.0
     mate_distance: float = 0.03
     min_gain: float = 0.02
+    depth_steps: tuple[float, ...] = (0.004, 0.008, 0.012)
 
     def __post_init__(self) -> None:
         if self.population < 2 or self.generations < 0:
@@ -123,6 +133,8 @@ class GeneticRefiner:
         if n < 2 or self.generations == 0:
             return pos, rot, width, score, stats
         origin_p, origin_r = pos.copy(), rot.copy()
+        if self.depth_steps:
+            self._depth_search(fitness, constraints, cloud, pos, rot, width, score, stats)
         cos_mate = np.cos(np.deg2rad(45.0))
         for _ in range(self.generations):
             order = rng.permutation(n)
@@ -185,6 +197,28 @@ class GeneticRefiner:
             pos[r], rot[r], width[r], score[r] = cp[win], cr[win], cw[win], f[win]
             stats["accepted"] += int(win.sum())
         return pos, rot, width, score, stats
+
+    def _depth_search(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, pos: np.ndarray,
+                      rot: np.ndarray, width: np.ndarray, score: np.ndarray, stats: dict) -> None:
+        """Each individual tried moved along its own approach axis by every ``depth_steps`` (m, + = deeper);
+        the fittest feasible shift replaces it when fitter by ``min_gain`` (in place)."""
+        n, steps = len(pos), np.asarray(self.depth_steps, np.float64)
+        cp = (pos[None] + steps[:, None, None] * rot[None, :, :, 2]).reshape(-1, 3)
+        cr, cw = np.tile(rot, (len(steps), 1, 1)), np.tile(width, len(steps))
+        ok = np.abs(steps).repeat(n) <= self.max_shift
+        rep = constraints.check(cloud, cp[ok], cr[ok], cw[ok])
+        ok[ok] = rep.passed
+        f = np.full(len(cp), -np.inf)
+        if ok.any():
+            f[ok] = fitness(cp[ok], cr[ok], cw[ok])
+        f = f.reshape(len(steps), n)
+        best = np.argmax(f, axis=0)
+        fb = f[best, np.arange(n)]
+        win = fb > score + self.min_gain
+        pos[win] = cp.reshape(len(steps), n, 3)[best[win], np.flatnonzero(win)]
+        score[win] = fb[win]
+        stats["children"] += len(cp)
+        stats["accepted"] += int(win.sum())
 
 
 def _angle(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:

@@ -177,6 +177,39 @@ def test_refinement_never_returns_an_infeasible_grasp(scene):
     np.testing.assert_allclose(np.einsum("kij,kil->kjl", r2, r2), np.broadcast_to(np.eye(3), r2.shape), atol=1e-9)
 
 
+def test_depth_search_moves_a_grasp_down_its_approach_within_the_constraints(scene):
+    """The line search before the generations: with a fitness that peaks 8 mm deeper than the sample,
+    a feasible grasp ends exactly 8 mm further along its approach (one of ``depth_steps``); one whose
+    deeper poses are infeasible (the hand would reach the table) stays where it was."""
+    c = GraspConstraints()
+    good = _good(scene)
+    top = good[np.argmin(scene["rot"][good, 2, 2])]  # the most top-down feasible labelled grasp
+    p0, r0, w0 = scene["grasp_pos"][top], scene["rot"][top], scene["grasp_width"][top]
+    a = r0[:, 2]
+
+    def peak_8mm(p, _r, _w):  # cm from the peak (the GA's min_gain is 0.02)
+        return -100.0 * np.abs((p - p0) @ a - 0.008)
+
+    ga = GeneticRefiner(population=2, generations=1, crossover_rate=0.0, mutation_pos_sigma=0.0,
+                        mutation_rot_sigma_deg=0.0, mutation_width_sigma=0.0, mutation_depth_sigma=0.0)
+    pos, rot, w = np.stack([p0, p0]), np.stack([r0, r0]), np.array([w0, w0])
+    deeper_ok = c.check(scene["cloud"], p0[None] + 0.008 * a, r0[None], w0[None]).passed[0]
+    p2, r2, w2, s2, stats = ga.refine(peak_8mm, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(),
+                                      peak_8mm(pos, rot, w), np.random.default_rng(0))
+    assert deeper_ok  # the fixture's grasp has room below it
+    assert c.check(scene["cloud"], p2, r2, w2).passed.all()
+    np.testing.assert_allclose(p2, pos + 0.008 * a, atol=1e-6)
+    np.testing.assert_allclose(s2, 0.0, atol=1e-4)
+    # Lowered until the fingertips would be under the table top: no deeper pose is feasible.
+    low = p0.copy()
+    low[2] -= c.hand.min_world_z(p0[None], r0[None], w0[None])[0] - c.table_clearance
+    pos = np.stack([low, low])
+    assert c.check(scene["cloud"], pos[:1], r0[None], w0[None]).masks["table"][0]
+    p3, _, _, _, _ = ga.refine(peak_8mm, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(),
+                               peak_8mm(pos, rot, w), np.random.default_rng(0))
+    np.testing.assert_array_equal(p3, pos)
+
+
 def test_evaluated_proposer_feasible_deterministic_and_names_true(scene):
     prop = EvaluatedProposer(_FixedProposer(scene), "default", refiner=GeneticRefiner(), num_grasps=16)
     pts = scene["points"]
