@@ -1,7 +1,9 @@
 """Proposer speed: one proposal call for one scene, K = 64, median wall time (target ≤ 150 ms).
 
 Every proposer gets the same observation (a 15-object seen scene) and rng seeds; one torch thread
-(as in the rollout workers) unless ``--threads``. The composed proposers also print their stage
+(as in the rollout workers) unless ``--threads``. The fastest call is printed beside the median: on a
+shared machine whose speed varies ±20 % between runs it is the steadier figure for before / after
+comparisons (``bench/compare_revisions.py``). The composed proposers also print their stage
 counts (base samples, feasible, returned).
 Run: ``.venv/bin/python bench/bench_proposer_speed.py [--repeats 20] [--proposers NAME ...] [--variant NAME=KIND:JSON]``
 """
@@ -51,7 +53,8 @@ def main() -> None:
             times.append(time.perf_counter() - t0)
             counts.append(len(g))
         stats = getattr(prop, "last_stats", {})
-        print(f"{name:24s}: median {1e3 * statistics.median(times):6.1f} ms  p90 {1e3 * np.percentile(times, 90):6.1f} ms"
+        print(f"{name:24s}: median {1e3 * statistics.median(times):6.1f} ms  fastest {1e3 * min(times):6.1f} ms"
+              f"  p90 {1e3 * np.percentile(times, 90):6.1f} ms"
               f"  returned median {statistics.median(counts):.0f} (K = 64; target ≤ 150 ms)  {stats or ''}")
     env.close()
 

@@ -25,7 +25,7 @@ import sys
 from eval.config import BENCHMARK_SEED, DEFAULT_CAMERA_SIZE, EvalConfig
 from eval.results import load_result_summary
 from eval.run import run_eval
-from grasp_models.registry import proposer_names
+from grasp_models.registry import DEFAULT_PROPOSER, proposer_names
 from graspenvs.cases import ENV_IDS
 from policies.registry import policy_names
 
@@ -63,11 +63,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default=None,
                    help="a2 / ppo / plug-in policies only: another alignment-network checkpoint (e.g. a PPO run's "
                         "policy.pt), or the file a plug-in policy's factory gets as checkpoint=")
-    p.add_argument("--proposer", default="antipodal",
-                   help=f"grasp proposer: one of {', '.join(proposer_names())} (grasp_models/registry.py), or a "
-                        "plug-in 'package.module:factory' / entry point of group graspenvs.proposers; diffusion = diffusion samples → constraint filter → "
-                        "genetic refinement → learned evaluator; diffusion-raw = the diffusion model alone; "
-                        "antipodal+eval = antipodal samples through the same post-process")
+    p.add_argument("--proposer", default=DEFAULT_PROPOSER,
+                   help=f"grasp proposer (default {DEFAULT_PROPOSER}): one of {', '.join(proposer_names())} "
+                        "(grasp_models/registry.py), or a plug-in 'package.module:factory' / entry point of group "
+                        "graspenvs.proposers; diffusion = diffusion samples → constraint filter → learned evaluator → "
+                        "resampling of weak objects → genetic refinement; diffusion-raw = the diffusion model alone; "
+                        "antipodal = the analytic sampler (2.5x faster); antipodal+eval = its samples through the same "
+                        "post-process")
     p.add_argument("--runs", type=int, default=15, help="runs per benchmark case (A²: 15)")
     p.add_argument("--max-cases", type=int, default=None, help="evaluate only the first N cases")
     p.add_argument("--episodes", type=int, default=None,

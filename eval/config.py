@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from grasp_models.registry import resolve_proposer
+from grasp_models.registry import DEFAULT_PROPOSER, resolve_proposer
 from graspenvs.cases import ENV_IDS
 from policies.registry import LEARNED_POLICIES, resolve_policy
 
@@ -31,7 +31,7 @@ class EvalConfig:
     task: str = "pick"
     split: str = "seen"
     policy: str = "oracle"
-    proposer: str = "antipodal"
+    proposer: str = DEFAULT_PROPOSER
     checkpoint: str | None = None
     runs: int = 15
     max_cases: int | None = None

@@ -28,7 +28,7 @@ from policies.registry import policy_names
 TASKS = ("pick", "place", "pickplace")
 SPLITS = ("seen", "unseen")
 MATRIX_POLICIES = ("a2", "oracle", "top_score", "random")
-PROPOSERS = ("antipodal", "diffusion")  # default columns; any registry name may be asked for
+PROPOSERS = ("diffusion", "antipodal")  # default columns; any registry name may be asked for
 PLACE_CELL_PROPOSER = "antipodal"
 
 
