@@ -200,6 +200,7 @@ def test_depth_search_moves_a_grasp_down_its_approach_within_the_constraints(sce
     assert c.check(scene["cloud"], p2, r2, w2).passed.all()
     np.testing.assert_allclose(p2, pos + 0.008 * a, atol=1e-6)
     np.testing.assert_allclose(s2, 0.0, atol=1e-4)
+    assert stats["accepted"] == 2  # both by the depth search; the unmutated generation adds nothing
     # Lowered until the fingertips would be under the table top: no deeper pose is feasible.
     low = p0.copy()
     low[2] -= c.hand.min_world_z(p0[None], r0[None], w0[None])[0] - c.table_clearance
