@@ -68,7 +68,7 @@ def _parser() -> argparse.ArgumentParser:
                         "(grasp_models/registry.py), or a plug-in 'package.module:factory' / entry point of group "
                         "graspenvs.proposers; diffusion = diffusion samples → constraint filter → learned evaluator → "
                         "resampling of weak objects → genetic refinement; diffusion-raw = the diffusion model alone; "
-                        "antipodal = the analytic sampler (2.5x faster); antipodal+eval = its samples through the same "
+                        "antipodal = the analytic sampler (~3x faster); antipodal+eval = its samples through the same "
                         "post-process")
     p.add_argument("--runs", type=int, default=15, help="runs per benchmark case (A²: 15)")
     p.add_argument("--max-cases", type=int, default=None, help="evaluate only the first N cases")

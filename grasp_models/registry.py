@@ -27,10 +27,10 @@ DEFAULT_CANDIDATES = 128  # raw samples the composed proposers ask their base fo
 RESAMPLE_BELOW = {"diffusion-raw": 0.7}  # evaluator-guided resampling threshold per base (None: off)
 MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no grasp (best 8 always kept)
 # The proposer of the CLI, the Table-4 matrix and the default job: the composed diffusion proposer. Since
-# 2026-12-18 it is at least level with every other shipped proposer in the oracle pick rollouts (same code,
+# 2026-12-18 it is ahead of or level with (within noise) every other shipped proposer in the oracle pick rollouts (same code,
 # 15 runs per case: seen 99.3 % / 1.79 planning steps, analytic 96.7 % / 1.93, antipodal+eval 99.3 % / 1.85;
 # unseen 100 % / 1.05, analytic and antipodal+eval 100 % / 1.03) and the learned a2 policy does best with
-# it (seen 98.7 % / 1.84 vs 96.0 % / 2.13 with analytic proposals; docs/results.md). It costs ~2.5x the
+# it (seen 98.7 % / 1.84 vs 96.0 % / 2.13 with analytic proposals; docs/results.md). It costs ~3x the
 # analytic sampler's time per call.
 DEFAULT_PROPOSER = "diffusion"
 
