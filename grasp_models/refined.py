@@ -181,16 +181,7 @@ class GeneticRefiner:
             # Drift bound from the rival's lineage origin, then the constraints.
             shift_ok = np.linalg.norm(cp - origin_p[rival], axis=1) <= self.max_shift
             turn_ok = _angle(cr, origin_r[rival]) <= np.deg2rad(self.max_turn_deg)
-            ok = shift_ok & turn_ok
-            rep = constraints.check(cloud, cp[ok], cr[ok], cw[ok])
-            ok[ok] = rep.passed
-            stats["children"] += k
-            stats["drifted"] += int(k - (shift_ok & turn_ok).sum())
-            for c in CONSTRAINT_NAMES:
-                stats[f"failed_{c}"] += int((~rep.masks[c]).sum())
-            f = np.full(k, -np.inf)
-            if ok.any():
-                f[ok] = fitness(cp[ok], cr[ok], cw[ok])
+            f = _children_fitness(fitness, constraints, cloud, cp, cr, cw, shift_ok & turn_ok, stats)
             # Each rival is challenged by exactly one child (a permutation): replace where the child is fitter.
             win = f > score[rival] + self.min_gain
             r = rival[win]
@@ -205,20 +196,32 @@ class GeneticRefiner:
         n, steps = len(pos), np.asarray(self.depth_steps, np.float64)
         cp = (pos[None] + steps[:, None, None] * rot[None, :, :, 2]).reshape(-1, 3)
         cr, cw = np.tile(rot, (len(steps), 1, 1)), np.tile(width, len(steps))
-        ok = np.abs(steps).repeat(n) <= self.max_shift
-        rep = constraints.check(cloud, cp[ok], cr[ok], cw[ok])
-        ok[ok] = rep.passed
-        f = np.full(len(cp), -np.inf)
-        if ok.any():
-            f[ok] = fitness(cp[ok], cr[ok], cw[ok])
+        f = _children_fitness(fitness, constraints, cloud, cp, cr, cw, np.abs(steps).repeat(n) <= self.max_shift,
+                              stats)
         f = f.reshape(len(steps), n)
         best = np.argmax(f, axis=0)
         fb = f[best, np.arange(n)]
         win = fb > score + self.min_gain
         pos[win] = cp.reshape(len(steps), n, 3)[best[win], np.flatnonzero(win)]
         score[win] = fb[win]
-        stats["children"] += len(cp)
         stats["accepted"] += int(win.sum())
+
+
+def _children_fitness(fitness, constraints: GraspConstraints, cloud: np.ndarray, cp: np.ndarray, cr: np.ndarray,
+                      cw: np.ndarray, in_bound: np.ndarray, stats: dict) -> np.ndarray:
+    """Fitness of candidate children (−∞ outside the drift bound ``in_bound`` or infeasible); counts the
+    children, the drifted ones and each constraint's rejections in ``stats``."""
+    rep = constraints.check(cloud, cp[in_bound], cr[in_bound], cw[in_bound])
+    ok = in_bound.copy()
+    ok[in_bound] = rep.passed
+    stats["children"] += len(cp)
+    stats["drifted"] += int((~in_bound).sum())
+    for c in CONSTRAINT_NAMES:
+        stats[f"failed_{c}"] += int((~rep.masks[c]).sum())
+    f = np.full(len(cp), -np.inf)
+    if ok.any():
+        f[ok] = fitness(cp[ok], cr[ok], cw[ok])
+    return f
 
 
 def _angle(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
