@@ -162,3 +162,22 @@ def test_two_worker_training_run_saves_a_policy_that_round_trips(tmp_path):
     with torch.no_grad():
         start = bc(*(obs[k] for k in OBS_KEYS))
     assert not torch.allclose(start, ref)      # the update after the warm-up rollout moved the actor
+
+
+def test_progress_line_and_curve_file_during_training(tmp_path):
+    """The periodic progress line reports the last window's success and attempts per success, and the
+    curve file is complete after every rewrite (a killed run keeps what was written)."""
+    from policies.rl.train import progress_line, write_curve
+
+    rows = [{"episode": i, "env_steps": 3 * (i + 1), "worker": i % 2, "success": int(i % 4 != 0),
+             "attempts": 1 + i % 3} for i in range(8)]
+    line = progress_line(rows, 4, 90.0)
+    # last 4 episodes: i = 4..7 → successes 5, 6, 7 (attempts 3, 1, 2): 75 %, 2.00 attempts
+    assert "episodes     8" in line and "success 75.0%" in line and "planning steps 2.00" in line
+    assert "planning steps -" in progress_line([dict(rows[0])], 4, 1.0)
+    path = tmp_path / "learning_curve.csv"
+    write_curve(path, rows[:3])
+    write_curve(path, rows)
+    lines = path.read_text().splitlines()
+    assert lines[0] == "episode,env_steps,worker,success,attempts" and len(lines) == 9
+    assert lines[-1] == "7,24,1,1,2" and not path.with_suffix(".csv.tmp").exists()

@@ -160,9 +160,32 @@ def build_agent(args: argparse.Namespace, venv) -> Any:
     return model
 
 
-def callbacks(rows: list[dict], warmup: int, budget_s: float | None):
-    """Episode logger (one row per finished training episode, stops at the time budget) + the critic
-    warm-up switch."""
+CURVE_FIELDS = ["episode", "env_steps", "worker", "success", "attempts"]
+
+
+def write_curve(path: Path, rows: list[dict]) -> None:
+    """``learning_curve.csv``: one row per finished training episode (rewritten whole, then renamed,
+    so a killed run leaves the last complete file)."""
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, CURVE_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def progress_line(rows: list[dict], window: int, elapsed_s: float) -> str:
+    """One line on the last ``window`` training episodes: success rate and attempts per success."""
+    last = rows[-window:]
+    ok = [r["attempts"] for r in last if r["success"]]
+    steps = f"{np.mean(ok):.2f}" if ok else "-"
+    return (f"[train] {elapsed_s / 60:5.1f} min  env steps {rows[-1]['env_steps']:6d}  episodes {len(rows):5d}  "
+            f"last {len(last)}: success {np.mean([r['success'] for r in last]):.1%}, planning steps {steps}")
+
+
+def callbacks(rows: list[dict], warmup: int, budget_s: float | None, curve: Path | None = None, window: int = 50):
+    """Episode logger (one row per finished training episode, stops at the time budget; every
+    ``window`` episodes a progress line on stdout and ``curve`` rewritten) + the critic warm-up switch."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class EpisodeLog(BaseCallback):
@@ -175,6 +198,10 @@ def callbacks(rows: list[dict], warmup: int, budget_s: float | None):
                 if ep is not None:
                     rows.append({"episode": len(rows), "env_steps": self.num_timesteps, "worker": i,
                                  "success": int(ep["r"] > 0), "attempts": int(ep["l"])})
+                    if len(rows) % window == 0:
+                        print(progress_line(rows, window, time.perf_counter() - self.t0), flush=True)
+                        if curve is not None:
+                            write_curve(curve, rows)
             return budget_s is None or time.perf_counter() - self.t0 < budget_s
 
     class CriticWarmup(BaseCallback):
@@ -266,7 +293,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     rows: list[dict] = []
     t0 = time.perf_counter()
     budget_s = None if args.time_budget_min is None else 60 * args.time_budget_min
-    model.learn(total_timesteps=args.total_steps, callback=callbacks(rows, warmup, budget_s), progress_bar=True)
+    model.learn(total_timesteps=args.total_steps, progress_bar=True,
+                callback=callbacks(rows, warmup, budget_s, run / "learning_curve.csv", args.window))
     train_s = time.perf_counter() - t0
     venv.close()
     model.save(run / "ppo_model.zip")
@@ -279,10 +307,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                      "text_features": TEXT_FEATURES},
                     {"trainer": "policies.rl.train (MaskablePPO)", "init": args.init, "env_steps": int(model.num_timesteps),
                      "episodes": len(rows), "train_time_s": round(train_s, 1), "run": name})
-    with open(run / "learning_curve.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, ["episode", "env_steps", "worker", "success", "attempts"])
-        w.writeheader()
-        w.writerows(rows)
+    write_curve(run / "learning_curve.csv", rows)
     return finish(args, run, rows, train_s, int(model.num_timesteps))
 
 
