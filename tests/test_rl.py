@@ -150,6 +150,7 @@ def test_two_worker_training_run_saves_a_policy_that_round_trips(tmp_path):
     assert again["episodes"] == summary["episodes"] and again["env_steps"] == summary["env_steps"]
     hyper = json.loads((run / "hyperparameters.json").read_text())
     assert hyper["n_envs"] == 2 and hyper["critic_warmup"] == 1
+    assert hyper["gamma"] == 0.0                  # pick: each attempt's return is its own outcome
     model = MaskablePPO.load(run / "ppo_model.zip", device="cpu")
     policy = make_policy("ppo", checkpoint=str(run / "policy.pt"))
     net = policy.grasp.net

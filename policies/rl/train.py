@@ -53,6 +53,15 @@ import torch
 from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE
 
 BASELINES = ("random", "top_score", "oracle", "a2")
+# Discount per attempt when --gamma is not given. Pick: 0, so the return of an attempt is 1 exactly
+# when it lifts a target. With 0.95 a wrong choice's return still holds the discounted success of the
+# later, mostly random attempts (random succeeds in two episodes of three), so the contrast between a
+# right and a wrong choice is ~0.4 against the noise of a few hundred episodes; with 0 it is 1, and
+# "each attempt succeeds" is also what the planning-steps metric asks. Measured from scratch (pick,
+# seen, 60 held-out scenes, docs/results.md "RL"): 81.7 % / 3.73 planning steps after 42 min, 78.3 % /
+# 3.28 after 58 min, against 75.0 % / 3.78 for the best γ = 0.95 run and 66.7 % / 4.03 for random.
+# Place / pick-n-place reward the place decision, so the grasp decision needs γ > 0 to get credit.
+DEFAULT_GAMMA = {"pick": 0.0, "place": 0.95, "pickplace": 0.95}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -72,8 +81,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     a("--batch-size", type=int, default=64, help="PPO minibatch size")
     a("--n-epochs", type=int, default=4, help="PPO epochs over each rollout")
     a("--lr", type=float, default=3e-4, help="Adam learning rate (actor and critic)")
-    a("--gamma", type=float, default=0.95, help="discount per attempt")
-    a("--gae-lambda", type=float, default=0.95, help="GAE λ")
+    a("--gamma", type=float, default=None,
+      help="discount per attempt (default: 0 for pick — each attempt's return is its own outcome, see "
+           "DEFAULT_GAMMA — and 0.95 for place / pick-n-place, whose reward comes at the place)")
+    a("--gae-lambda", type=float, default=0.95, help="GAE λ (no effect with --gamma 0)")
     a("--clip-range", type=float, default=0.2, help="PPO ratio clip")
     a("--ent-coef", type=float, default=0.01, help="entropy bonus weight")
     a("--vf-coef", type=float, default=0.5, help="value-loss weight")
@@ -281,6 +292,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         meta = torch.load(run / "policy.pt", weights_only=True).get("meta", {})
         return finish(args, run, rows, float(meta.get("train_time_s", 0.0)), int(meta.get("env_steps", 0)))
     num_objects = args.num_objects or OBJECTS_PER_SCENE[(args.task, args.split)]
+    if args.gamma is None:
+        args.gamma = DEFAULT_GAMMA[args.task]
     warmup = args.critic_warmup if args.critic_warmup is not None else (2 if args.init == "bc" else 0)
     name = args.run_name or f"{args.task}_{args.init}_{dt.datetime.now(dt.UTC):%Y%m%dT%H%M%SZ}"
     run = Path(args.out) / name
