@@ -19,13 +19,13 @@ import gymnasium as gym
 import numpy as np
 
 import graspenvs  # noqa: F401
+from grasp_models.language.grounding import SeenProjection, seen_projection
+from grasp_models.language.text_embedding import _cached as embedding_cache
 from grasp_models.registry import make_place_proposer, make_proposer
 from graspenvs.proposals import propose_for_phase, top_scored
 from policies import make_policy
-from policies.alignment.grounding import SeenProjection, seen_projection
 from policies.alignment.policy import AlignmentPolicy
 from policies.place import PhasePolicy
-from policies.text_embedding import _cached as embedding_cache
 
 
 def main() -> None:

@@ -4,6 +4,7 @@
 |---|---|
 | ``diffusion`` | the diffusion model's samples (its K = ``candidates`` raw proposals) → constraint filter → grasp evaluator → objects whose best grasp scores < ``RESAMPLE_BELOW`` sampled again → genetic refinement → score floor ``MIN_SCORE`` → object-balanced NMS (:class:`~grasp_models.refined.EvaluatedProposer`) |
 | ``diffusion-raw`` | the diffusion model alone, ranked by its own quality head (:class:`~grasp_models.diffusion.proposer.DiffusionProposer`) |
+| ``diffusion-lang`` | the language-conditioned diffusion model (after LGrasp6D: instruction-conditioned, negative-prompt guidance ``guidance`` w = 0.5), ranked by predicted quality × P(on an instructed object); needs the instruction (:class:`~grasp_models.diffusion.proposer.DiffusionProposer` with ``diffusion_lang_v1.pt``) |
 | ``antipodal`` | the analytic antipodal sampler (:class:`~grasp_models.antipodal.AntipodalProposer`) |
 | ``antipodal+eval`` | the antipodal sampler's grasps through the same filter → evaluator → refinement → floor → NMS (no resampling: the sampler cannot be aimed at objects) |
 | ``liegrasp`` | LieGrasPFormer: one forward pass regresses an se(3) grasp and a quality per grasp point, approach refinement, NMS (:class:`~grasp_models.liegrasp.proposer.LieGraspProposer`) |
@@ -47,6 +48,13 @@ def _diffusion_raw(**kwargs: Any):
     return DiffusionProposer(**kwargs)
 
 
+def _diffusion_lang(**kwargs: Any):
+    from grasp_models.diffusion.checkpoint import LANG_CHECKPOINT
+    from grasp_models.diffusion.proposer import DiffusionProposer
+
+    return DiffusionProposer(**{"checkpoint": LANG_CHECKPOINT, **kwargs})
+
+
 def _liegrasp(**kwargs: Any):
     from grasp_models.liegrasp.proposer import LieGraspProposer
 
@@ -78,6 +86,7 @@ def _evaluated(base_name: str):
 
 
 PROPOSERS = {"antipodal": _antipodal, "diffusion-raw": _diffusion_raw, "diffusion": _evaluated("diffusion-raw"),
+             "diffusion-lang": _diffusion_lang,
              "antipodal+eval": _evaluated("antipodal"), "liegrasp": _liegrasp,
              "liegrasp-pointnet": _liegrasp_pointnet, "liegrasp+eval": _evaluated("liegrasp")}
 PROPOSER_NAMES = tuple(PROPOSERS)

@@ -49,7 +49,7 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                       clause, then the place clause;
                                       :func:`graspenvs.language.instruction_for_phase`); with
                                       ``instruction_encoder`` its (D,) embedding, e.g.
-                                      :func:`policies.text_embedding.embed_instruction` (MiniLM,
+                                      :func:`grasp_models.language.text_embedding.embed_instruction` (MiniLM,
                                       D = 384) — what SB3's vector policies need
     ================ ================ =========================================================
 
@@ -78,7 +78,7 @@ class ProposalActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         max_invalid: failed decisions per episode before truncation (``on_masked="fail"``).
         instruction_encoder: text → (D,) float vector with values in [-1, 1] (D is read from one call
             at construction); None keeps the clause as text. graspenvs ships no pretrained weights:
-            the MiniLM encoder is :func:`policies.text_embedding.embed_instruction`.
+            the MiniLM encoder is :func:`grasp_models.language.text_embedding.embed_instruction`.
     """
 
     # metadata (render modes, fps): the wrapped env's, so "human" is offered only where a display is.

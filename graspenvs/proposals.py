@@ -11,7 +11,8 @@ One place for what the rollout loop (:mod:`eval.rollout`), the ``Discrete(K)`` w
 
 A proposer is any object with ``propose(points, segmentation=, rng=, colors=[, held_index=])``
 returning a :class:`~graspenvs.grasp_set.GraspSet` (:class:`GraspProposer`; ``grasp_models.registry``
-builds them).
+builds them). A grasp proposer with a true ``uses_instruction`` attribute (a language-conditioned one)
+also gets ``instruction=``: the clause of ``info["instruction"]`` for the grasp phase.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 from graspenvs.grasp_set import GraspSet
+from graspenvs.language import instruction_for_phase
 from graspenvs.place_set import PLACE_KINDS
 
 # Proposal feature layout (world frame, m): x, y, z, qw, qx, qy, qz, width, score,
@@ -87,6 +89,8 @@ def propose_for_phase(obs: dict[str, Any], info: dict[str, Any], grasp_proposer,
         active, extra["held_index"] = place_proposer, int(info["held_index"])
     else:
         active = grasp_proposer
+        if getattr(active, "uses_instruction", False):
+            extra["instruction"] = instruction_for_phase(str(info["instruction"]), "grasp")
         if info.get("grasp_region") is not None:
             valid &= in_region(obs["points"], info["grasp_region"])
     proposals = active.propose(

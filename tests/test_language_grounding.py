@@ -7,11 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graspenvs.language import PICK_TEMPLATES, PLACE_TEMPLATES, make_pick_instruction, make_place_instruction
-from graspenvs.objects import load_catalogue
-from graspenvs.relations import RELATIONS, relation_region
-from policies.alignment import grounding
-from policies.alignment.grounding import (
+from grasp_models.language import grounding
+from grasp_models.language.grounding import (
     colour_match,
     colour_table,
     colour_words,
@@ -20,6 +17,9 @@ from policies.alignment.grounding import (
     seen_projection,
     without_colour_words,
 )
+from graspenvs.language import PICK_TEMPLATES, PLACE_TEMPLATES, make_pick_instruction, make_place_instruction
+from graspenvs.objects import load_catalogue
+from graspenvs.relations import RELATIONS, relation_region
 
 ROOT = Path(__file__).resolve().parents[1]
 _WORD = re.compile(r"[a-z0-9_]+")  # "top_k" is one token, not "top"
@@ -62,7 +62,7 @@ def test_no_unseen_word_in_training_sentences_or_rules():
     source = (ROOT / "policies/alignment/data.py").read_text()
     assert 'split="seen"' in source and '"unseen"' not in source
     # 3. hand-written rules: string constants in the grounding and policy code (docstrings excluded)
-    for rel in ("policies/alignment/grounding.py", "policies/alignment/policy.py", "policies/alignment/train.py",
+    for rel in ("grasp_models/language/grounding.py", "grasp_models/diffusion/dataset.py", "policies/alignment/policy.py", "policies/alignment/train.py",
                 "policies/alignment/model.py"):
         tree = ast.parse((ROOT / rel).read_text())
         docstrings = {id(n.body[0].value) for n in ast.walk(tree)

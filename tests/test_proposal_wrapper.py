@@ -6,10 +6,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from grasp_models.language.text_embedding import embed_instruction
 from grasp_models.registry import make_place_proposer, make_proposer
 from graspenvs.proposal_wrapper import ProposalActionWrapper
 from graspenvs.proposals import PROPOSAL_DIM, proposal_features, top_scored
-from policies.text_embedding import embed_instruction
 
 K = 16
 WIDE = 96  # more than the antipodal proposer's 64: the last rows are always masked

@@ -10,12 +10,12 @@ import torch
 from gymnasium import spaces
 from sb3_contrib import MaskablePPO
 
+from grasp_models.language.text_embedding import EMBEDDING_DIM
 from graspenvs.proposals import PROPOSAL_DIM
 from policies import make_policy
 from policies.alignment.checkpoint import load_checkpoint
 from policies.heuristic import FailedGraspMemory
 from policies.rl.network import MASKED_LOGIT, OBS_KEYS, ProposalSetPolicy, load_alignment_weights
-from policies.text_embedding import EMBEDDING_DIM
 
 K, M = 16, 64
 

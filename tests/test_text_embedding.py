@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from policies.text_embedding import EMBEDDING_DIM, embed_instruction, encode_texts, model_dir
+from grasp_models.language.text_embedding import EMBEDDING_DIM, embed_instruction, encode_texts, model_dir
 
 
 def test_unit_length_cached_and_deterministic_across_processes():
@@ -15,7 +15,7 @@ def test_unit_length_cached_and_deterministic_across_processes():
     assert e.shape == (EMBEDDING_DIM,) and e.dtype == np.float32
     assert np.isclose(np.linalg.norm(e), 1.0, atol=1e-5)
     assert embed_instruction("GIVE me  the Red mug") is e  # one cache entry per normalised text
-    code = "from policies.text_embedding import embed_instruction as f; print(f('give me the red mug').tolist())"
+    code = "from grasp_models.language.text_embedding import embed_instruction as f; print(f('give me the red mug').tolist())"
     other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                            env={"HF_HUB_OFFLINE": "1", "TRANSFORMERS_OFFLINE": "1", "PATH": ""}).stdout
     assert np.allclose(eval(other), e, atol=1e-6)

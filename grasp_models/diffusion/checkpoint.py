@@ -12,11 +12,13 @@ from pathlib import Path
 from grasp_models.checkpoint_file import CheckpointKind, weights_digest
 from grasp_models.diffusion.model import DiffusionGraspModel
 
-__all__ = ["DEFAULT_CHECKPOINT", "DIFFUSION", "VERSION", "load_checkpoint", "save_checkpoint", "weights_digest"]
+__all__ = ["DEFAULT_CHECKPOINT", "DIFFUSION", "LANG_CHECKPOINT", "VERSION", "load_checkpoint", "save_checkpoint", "weights_digest"]
 
 FORMAT = "graspenvs-diffusion-grasp-model"
 VERSION = 1
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "diffusion_v1.pt"
+#: the language-conditioned model (fine-tuned from diffusion_v1; registry name ``diffusion-lang``)
+LANG_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("diffusion_lang_v1.pt")
 DIFFUSION = CheckpointKind(
     FORMAT, VERSION, DEFAULT_CHECKPOINT, "diffusion grasp checkpoint",
     "regenerate it with `python -m grasp_models.diffusion.data_gen --out data/diffusion` then "

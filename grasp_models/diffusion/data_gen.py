@@ -148,8 +148,9 @@ def generate_scene(env, proposer, seed: int, num_antipodal: int = 32, num_pertur
     ``points`` (P, 3) f32, ``rgb`` (P, 3) u8, ``segmentation`` (P,) i16 (−1 table/background),
     ``camera`` (P,) i8 — P ≤ ``STORED_POINTS`` valid points; ``grasp_pos`` (G, 3), ``grasp_quat_wxyz``
     (G, 4), ``grasp_width`` (G,), ``grasp_source`` (G,) 0 antipodal / 1 perturbed / 2 random,
-    ``lifted`` (G,) scene index lifted or −1, ``failure`` (G,) code (see ``FAILURE_CODES``), ``seed``
-    (the worker adds ``gen_time_s``).
+    ``lifted`` (G,) scene index lifted or −1, ``failure`` (G,) code (see ``FAILURE_CODES``),
+    ``object_ids`` (O,) str — the catalogue id of each scene index (what ``segmentation`` and ``lifted``
+    refer to; removed objects included), ``seed`` (the worker adds ``gen_time_s``).
     """
     base = env.unwrapped
     rng = np.random.default_rng(seed)
@@ -173,7 +174,8 @@ def generate_scene(env, proposer, seed: int, num_antipodal: int = 32, num_pertur
         "segmentation": seg[keep].astype(np.int16), "camera": cam[keep].astype(np.int8),
         "grasp_pos": grasps.positions.astype(np.float32), "grasp_quat_wxyz": grasps.quats_wxyz.astype(np.float32),
         "grasp_width": grasps.widths.astype(np.float32), "grasp_source": np.concatenate(src),
-        "lifted": lifted, "failure": code, "seed": np.int64(seed),
+        "lifted": lifted, "failure": code, "object_ids": np.array([spec.id for spec in base.specs]),
+        "seed": np.int64(seed),
     }
 
 

@@ -4,6 +4,14 @@ A :class:`SceneSample` is one random point sample of one scene (several per scen
 Anchor of a grasp = the nearest *object* model point to its TCP (grasps farther than ``MAX_ANCHOR_DIST``
 are dropped). Point labels for graspability / the harmonic field's contacts: 1 within
 ``LABEL_RADIUS`` of a positive grasp's TCP, 0 on table points or near only negative TCPs, −1 unknown.
+
+For a language-conditioned model (config ``text`` block) each sample also gets an instruction:
+a seen-split pick instruction (:func:`graspenvs.language.make_pick_instruction`, A²'s templates and
+probabilities) for the objects in view, its grounded text (seen-sentence projection + colour match
+of the model points), and the embedding of a second instruction whose targets are disjoint (the
+negative prompt's training signal; zeros when the scene has none), and a per-point target label:
+1 on the points of an acceptable target, 0 on other objects' points, −1 on the table. Scene files
+need ``object_ids`` (``data_gen`` writes them).
 """
 
 from __future__ import annotations
@@ -30,6 +38,8 @@ class SceneSample:
     labels: np.ndarray       # (G,) float32 (1 = lifted and held)
     point_label: np.ndarray  # (N,) int64 in {-1, 0, 1}
     views: np.ndarray        # (V, N, 4) float32 geometry-only views for the MAE (cameras + fused)
+    text: dict[str, np.ndarray] | None = None  # conditioned models: embedding (384,), match (N, 2),
+    #                                            negative (384,), target (N,), segment (N,); instruction
 
 
 def knn_graph(xyz: np.ndarray, k: int) -> np.ndarray:
@@ -65,6 +75,16 @@ def make_sample(scene: dict[str, np.ndarray], rng: np.random.Generator, cfg: dic
             for row in full.query_ball_point(sel, LABEL_RADIUS):
                 point_label[row] = lab
     point_label[mp.is_table] = 0
+    text = None
+    if cfg.get("text"):
+        text = instruction_sample(scene, mp, rng)
+        if text is None:
+            return None
+        point_object = scene["segmentation"][mp.index]
+        targets = text.pop("targets")
+        text["target"] = np.where(point_object < 0, -1.0, np.isin(point_object, targets)).astype(np.float32)
+        text["target"][mp.is_table] = -1.0
+        text["segment"] = compact_segments(point_object, mp.is_table)
     views = [geometry(x)]
     cams = scene["camera"]
     for cam in np.unique(cams):
@@ -73,7 +93,53 @@ def make_sample(scene: dict[str, np.ndarray], rng: np.random.Generator, cfg: dic
         if v is not None:
             views.append(geometry(v.features()))
     return SceneSample(x, knn_graph(x[:, :3], cfg["graph_k"]), anchors.astype(np.int64), grasps, labels,
-                       point_label, np.stack(views))
+                       point_label, np.stack(views), text)
+
+
+def compact_segments(point_object: np.ndarray, is_table: np.ndarray) -> np.ndarray:
+    """(N,) int64 segment per model point: the objects renumbered 0 … S−1, −1 on the table / unknown."""
+    seg = np.where(is_table | (point_object < 0), -1, point_object)
+    ids, inv = np.unique(seg, return_inverse=True)
+    inv = inv - int((ids < 0).any())
+    return np.where(seg < 0, -1, inv).astype(np.int64)
+
+
+NEGATIVE_TRIES = 8  # draws of a second instruction with disjoint targets before giving up
+
+
+def instruction_sample(scene: dict[str, np.ndarray], mp, rng: np.random.Generator) -> dict | None:
+    """A seen pick instruction for the objects in view of a scene file and its grounded text (module
+    doc): {"instruction", "embedding" (384,), "match" (N, 2), "negative" (384,), "targets" (scene
+    indices)}; None when no object is in view.
+
+    Raises:
+        KeyError: a scene file without ``object_ids`` (written by ``data_gen`` since 2026-12-18).
+    """
+    from grasp_models.language.grounding import colour_match, seen_projection
+    from graspenvs.language import make_pick_instruction
+    from graspenvs.objects import load_catalogue
+
+    if "object_ids" not in scene:
+        raise KeyError("scene file has no object_ids: regenerate it with python -m grasp_models.diffusion.data_gen")
+    cat = load_catalogue()
+    in_view = np.unique(scene["segmentation"][mp.index])
+    in_view = in_view[in_view >= 0]
+    if len(in_view) == 0:
+        return None
+    specs = [cat.get(str(scene["object_ids"][i])) for i in in_view]
+    ins = make_pick_instruction(rng, specs)
+    targets = in_view[list(ins.target_indices)]
+    negative = np.zeros_like(seen_projection().project(ins.text))
+    for _ in range(NEGATIVE_TRIES):
+        other = make_pick_instruction(rng, specs)
+        if not np.isin(in_view[list(other.target_indices)], targets).any():
+            negative = seen_projection().project(other.text)
+            break
+    mask = np.ones(len(mp.xyz), np.float32)
+    mask[mp.is_table] = 0.0
+    return {"instruction": ins.text, "embedding": np.array(seen_projection().project(ins.text)),
+            "match": colour_match(mp.rgb, mask, ins.text), "negative": np.array(negative),
+            "targets": targets}
 
 
 def load_scenes(folder: str | Path, limit: int | None = None) -> list[dict[str, np.ndarray]]:

@@ -74,6 +74,18 @@ class GlobalConditionalDiffusion(nn.Module):
         return z, eps_loss + self.kl_weight * kl
 
     @torch.no_grad()
-    def sample(self, cond: torch.Tensor, noise: torch.Tensor, steps: int) -> torch.Tensor:
-        """DDIM sample (B, latent_dim) from starting noise (B, latent_dim)."""
-        return self.schedule.ddim(lambda x, t: self.denoiser(x, t, cond), noise, steps)
+    def sample(self, cond: torch.Tensor, noise: torch.Tensor, steps: int,
+               negative_cond: torch.Tensor | None = None, guidance: float = 0.0) -> torch.Tensor:
+        """DDIM sample (B, latent_dim) from starting noise (B, latent_dim).
+
+        With ``negative_cond`` and ``guidance`` w > 0: negative-prompt guidance (LGrasp6D),
+        ε̂ = ε(x, cond) + w·(ε(x, cond) − ε(x, negative_cond)).
+        """
+        if negative_cond is None or not guidance:
+            return self.schedule.ddim(lambda x, t: self.denoiser(x, t, cond), noise, steps)
+
+        def guided(x, t):
+            eps = self.denoiser(x, t, cond)
+            return eps + guidance * (eps - self.denoiser(x, t, negative_cond))
+
+        return self.schedule.ddim(guided, noise, steps)

@@ -23,6 +23,14 @@
 
 All randomness flows from ``rng`` (one seed for torch is drawn from it), so the same inputs and rng
 give the same GraspSet, and different rngs give different sets.
+
+**Language-conditioned checkpoints** (``diffusion_lang_v1.pt``, registry name ``diffusion-lang``; see
+:mod:`.model`): ``propose`` then needs the instruction (:attr:`uses_instruction` tells
+:func:`graspenvs.proposals.propose_for_phase` to pass it), the h_diffused sample uses negative-prompt
+guidance (``guidance`` w), the anchors are drawn ∝ (graspability × target probability)² over the
+whole scene (no per-object balance: the model's target head is what puts them on the instructed
+objects), and a grasp's score is its predicted quality × the target probability of its anchor, i.e.
+≈ P(lifted and an instructed object), so ``top_score`` on these proposals follows the instruction.
 """
 
 from __future__ import annotations
@@ -56,6 +64,8 @@ FILTER_SURPLUS = 2   # stop testing once this many × num_grasps candidates pass
 DEFAULT_NUM_ANCHORS = 256
 DEFAULT_MIN_POINTS = 10
 OPEN_FALLBACK = ("always", "focused", "never")
+# Negative-prompt guidance weight of language-conditioned checkpoints (LGrasp6D: w = 0.2 and 0.5 both good).
+DEFAULT_GUIDANCE = 0.5
 
 
 class DiffusionProposer:
@@ -89,7 +99,10 @@ class DiffusionProposer:
         anchors_per_focus_object: anchors per object when ``propose`` gets ``anchor_objects`` (at most
             ``num_anchors`` in all).
         balance_objects: with a segmentation, spread anchors and NMS slots evenly over the objects
-            (steps 3 and 6); False: anchors ∝ graspability² over the whole scene, plain NMS.
+            (steps 3 and 6); False: anchors ∝ graspability² over the whole scene, plain NMS. Default
+            (None): True for an unconditioned checkpoint, False for a language-conditioned one.
+        guidance: negative-prompt guidance weight w of a language-conditioned checkpoint (0: none;
+            LGrasp6D reports 0.2–0.5 as good); ignored by an unconditioned one.
         seed: seed of the default rng (used when ``propose`` gets none).
         threads: torch intra-op threads while proposing (None leaves torch's setting alone); 1 by
             default: rollouts run one simulator per worker process, and more threads oversubscribe the cores.
@@ -102,7 +115,7 @@ class DiffusionProposer:
                  table_clearance: float = 0.002, nms_distance: float = 0.01, nms_angle_deg: float = 20.0,
                  retreats: tuple[float, ...] = (0.0, 0.01, 0.02), refine_width: bool = True,
                  width_margin: float = 0.01, open_fallback: str = "always", rescore: bool = True, anchors_per_focus_object: int = 32,
-                 balance_objects: bool = True, seed: int = 0,
+                 balance_objects: bool | None = None, guidance: float = DEFAULT_GUIDANCE, seed: int = 0,
                  threads: int | None = 1) -> None:
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
@@ -128,7 +141,11 @@ class DiffusionProposer:
             raise ValueError(f"open_fallback must be one of {OPEN_FALLBACK}, got {open_fallback!r}")
         self.open_fallback = open_fallback
         self.rescore = bool(rescore)
-        self.balance_objects = bool(balance_objects)
+        self.uses_instruction = self.model.text_conditioned
+        self.balance_objects = (not self.uses_instruction) if balance_objects is None else bool(balance_objects)
+        self.guidance = float(guidance)
+        if not np.isfinite(self.guidance) or self.guidance < 0:
+            raise ValueError(f"guidance must be a finite weight ≥ 0, got {guidance}")
         self.anchors_per_focus_object = int(anchors_per_focus_object)
         if not self.retreats or self.retreats[0] < 0:
             raise ValueError(f"retreats must be non-negative metres, got {retreats}")
@@ -137,7 +154,8 @@ class DiffusionProposer:
 
     def propose(self, points: np.ndarray, normals: np.ndarray | None = None,
                 segmentation: np.ndarray | None = None, rng: np.random.Generator | None = None,
-                colors: np.ndarray | None = None, anchor_objects: np.ndarray | None = None) -> GraspSet:
+                colors: np.ndarray | None = None, anchor_objects: np.ndarray | None = None,
+                instruction: str | None = None) -> GraspSet:
         """Up to ``num_grasps`` grasps for a world-frame cloud, sorted by predicted quality (descending).
 
         Args:
@@ -150,6 +168,8 @@ class DiffusionProposer:
                 (needs ``segmentation``; the whole scene stays the model's input and the collision
                 cloud). :class:`~grasp_models.refined.EvaluatedProposer` uses it to sample again on the
                 objects whose grasps the evaluator rates poorly.
+            instruction: the pick instruction (clause) — required by a language-conditioned
+                checkpoint, ignored by an unconditioned one.
 
         Returns:
             A :class:`GraspSet` with scores = predicted lift-and-hold probability; ``object_ids`` = the
@@ -159,6 +179,12 @@ class DiffusionProposer:
         segmentation, colors = validate_point_attributes(len(pts), segmentation, colors)
         if anchor_objects is not None and segmentation is None:
             raise ValueError("anchor_objects needs a segmentation")
+        if self.uses_instruction and not (isinstance(instruction, str) and instruction.strip()):
+            raise ValueError("this diffusion checkpoint is language-conditioned: propose(..., instruction=<the "
+                             f"pick instruction>) needs a non-empty string, got {instruction!r}")
+        if self.uses_instruction and segmentation is None:
+            raise ValueError("a language-conditioned diffusion checkpoint needs the segmentation (its target "
+                             "head pools point features per object): propose(..., segmentation=...)")
         rng = np.random.default_rng(self.seed) if rng is None else rng
         cfg = self.model.config
         mp = sample_model_points(pts, colors, rng, cfg["num_object_points"], cfg["num_table_points"])
@@ -189,8 +215,9 @@ class DiffusionProposer:
         prev = torch.get_num_threads()
         if self.threads is not None:
             torch.set_num_threads(self.threads)
+        text = self._text_inputs(mp, instruction, point_object) if self.uses_instruction else None
         try:
-            out = self.model.sample(x, nbrs, torch_seed, choose)
+            out = self.model.sample(x, nbrs, torch_seed, choose, text=text, guidance=self.guidance)
         finally:
             if self.threads is not None:
                 torch.set_num_threads(prev)
@@ -208,10 +235,24 @@ class DiffusionProposer:
             anc = anchors[keep]
             vec = torch.from_numpy(encode_grasps(rot, pos, width, mp.xyz[anc]))
             score = self.model.grasp_quality(out["context"], torch.from_numpy(anc), vec).double().numpy()
+        if self.uses_instruction:  # ≈ P(lifted) × P(the anchor lies on an instructed object)
+            score = score * out["target"].double().numpy()[anchors[keep]]
         ids = majority_object_ids(pts, segmentation, pos, rot, width)
         sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos,
                         ids if balance else None)
         return GraspSet.from_matrices(pos[sel], rot[sel], width[sel], score[sel], ids[sel])
+
+    @staticmethod
+    def _text_inputs(mp, instruction: str, point_object: np.ndarray) -> dict[str, torch.Tensor]:
+        """The conditioned model's inputs for model points ``mp`` (see :mod:`.model`): the grounded
+        instruction and each point's segment (``point_object``: segmentation id per model point)."""
+        from grasp_models.diffusion.dataset import compact_segments
+        from grasp_models.language.grounding import colour_match, seen_projection
+
+        mask = (~mp.is_table).astype(np.float32)
+        return {"embedding": torch.from_numpy(np.array(seen_projection().project(instruction)))[None],
+                "match": torch.from_numpy(colour_match(mp.rgb, mask, instruction))[None],
+                "segment": torch.from_numpy(compact_segments(point_object, mp.is_table))[None]}
 
     # ------------------------------------------------------------------ filters
     def _filter(self, pts, pos, rot, width, score, open_fallback: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

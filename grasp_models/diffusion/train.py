@@ -96,19 +96,49 @@ def make_batch(samples: list[SceneSample], feats: list[dict], idx: np.ndarray, g
         "labels": torch.from_numpy(np.stack(lab)),
         "grasp_mask": torch.ones(len(idx), grasps, dtype=torch.bool),
         "feats": {k: torch.stack([feats[i][k] for i in idx]) for k in feats[0]},
+        **({"text": {k: torch.from_numpy(np.stack([samples[i].text[k] for i in idx]))
+                     for k in ("embedding", "match", "negative", "target", "segment")}}
+           if samples[idx[0]].text is not None else {}),
     }
+
+
+def init_from(model: DiffusionGraspModel, state: dict[str, torch.Tensor]) -> list[str]:
+    """Copy the weights of another checkpoint's ``state`` into ``model`` where they fit; returns the
+    names that were widened. A weight whose input dimension grew (a language-conditioned model's
+    point head, GCD condition layers: the text inputs are appended last) gets the old columns and
+    zeros for the new ones, so the widened model starts as the old one with the text ignored."""
+    own = model.state_dict()
+    widened = []
+    for k, v in state.items():
+        if k not in own:
+            continue
+        if own[k].shape == v.shape:
+            own[k] = v.clone()
+        elif v.dim() == 2 and own[k].shape[0] == v.shape[0] and own[k].shape[1] > v.shape[1]:
+            w = torch.zeros_like(own[k])
+            w[:, : v.shape[1]] = v
+            own[k] = w
+            widened.append(k)
+        else:
+            raise ValueError(f"cannot initialise {k}: shape {tuple(v.shape)} does not fit {tuple(own[k].shape)}")
+    model.load_state_dict(own)
+    return widened
 
 
 def train(samples: list[SceneSample], cfg: dict[str, Any], mae_steps: int, steps: int, batch: int = 16,
           grasps: int = 32, seed: int = 0, log=None, max_minutes: float | None = None,
           val_samples: list[SceneSample] | None = None, log_every: int = 25,
           encoder_state: dict | None = None, max_minutes_mae: float | None = None,
-          after_stage1=None) -> tuple[DiffusionGraspModel, dict[str, Any]]:
+          after_stage1=None, init_state: dict | None = None,
+          lr: float = 1e-3) -> tuple[DiffusionGraspModel, dict[str, Any]]:
     """Run both stages; returns (model in eval mode, summary). ``log(record_dict)`` gets the log lines.
 
     ``max_minutes_mae`` / ``max_minutes`` cap the wall time of stage 1 / stage 2 (the step count then is
     what fitted). ``encoder_state`` (a stage-1 encoder ``state_dict``) skips stage 1 — used for ablations
-    that share the fixed encoder. ``after_stage1(model)`` is called once the encoder is frozen.
+    that share the fixed encoder. ``init_state`` (a whole model's ``state_dict``, e.g. the unconditioned
+    ``diffusion_v1``) initialises every weight that fits (:func:`init_from`) and skips stage 1: the
+    fine-tuning of a language-conditioned model. ``lr``: stage 2's peak learning rate.
+    ``after_stage1(model)`` is called once the encoder is frozen.
     """
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -116,7 +146,11 @@ def train(samples: list[SceneSample], cfg: dict[str, Any], mae_steps: int, steps
     gen.manual_seed(seed)
     log = log or (lambda rec: None)
     model = DiffusionGraspModel(cfg)
-    summary: dict[str, Any] = {"samples": len(samples)}
+    summary: dict[str, Any] = {}
+    if init_state is not None:
+        summary["widened"] = init_from(model, init_state)
+        encoder_state = model.encoder.state_dict()
+    summary["samples"] = len(samples)
     batch = min(batch, len(samples))
 
     # ---------------- stage 1: multi-view MAE pre-training of the fixed encoder
@@ -163,7 +197,7 @@ def train(samples: list[SceneSample], cfg: dict[str, Any], mae_steps: int, steps
             break
         idx = rng.choice(len(samples), size=batch, replace=False)
         terms = model.loss(make_batch(samples, feats, idx, grasps, rng), gen)
-        _optimise(opt, params, terms["total"], _lr(step, steps))
+        _optimise(opt, params, terms["total"], _lr(step, steps, base=lr, floor=0.1 * lr))
         done = step + 1
         last = {k: float(v.detach()) for k, v in terms.items()}
         if step % log_every == 0 or step == steps - 1:
@@ -208,6 +242,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=JSON",
                     help='config overrides, e.g. latent_mode=\'"fixed_only"\' use_hgf=false')
     ap.add_argument("--encoder-from", default=None, help="reuse the fixed encoder of this checkpoint (skip stage 1)")
+    ap.add_argument("--init-from", default=None,
+                    help="initialise every fitting weight from this checkpoint and skip stage 1 (fine-tuning, e.g. "
+                         "a language-conditioned model from diffusion_v1: --set 'text={\"dim\": 64}')")
+    ap.add_argument("--lr", type=float, default=1e-3, help="stage-2 peak learning rate (cosine to a tenth)")
     ap.add_argument("--mae-steps", type=int, default=1500)
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--batch", type=int, default=16)
@@ -234,7 +272,11 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     log_path = Path(args.log) if args.log else out.with_suffix(".log.jsonl")
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    encoder_state = None
+    encoder_state = init_state = None
+    if args.init_from:
+        from grasp_models.diffusion.checkpoint import load_checkpoint
+
+        init_state = load_checkpoint(args.init_from)[0].state_dict()
     if args.encoder_from:
         from grasp_models.diffusion.checkpoint import load_checkpoint
 
@@ -251,12 +293,13 @@ def main(argv: list[str] | None = None) -> None:
 
         model, summary = train(samples, cfg, args.mae_steps, args.steps, args.batch, args.grasps, args.seed, log,
                                args.max_minutes, val, encoder_state=encoder_state,
-                               max_minutes_mae=args.max_minutes_mae, after_stage1=after_stage1)
+                               max_minutes_mae=args.max_minutes_mae, after_stage1=after_stage1,
+                               init_state=init_state, lr=args.lr)
         data_summary = Path(args.data) / "summary.json"
         summary.update(train_scenes=len(train_scenes), val_scenes=len(val_scenes), prep_time_s=round(prep_s, 1),
                        total_time_s=round(time.perf_counter() - t0, 1), threads=args.threads, seed=args.seed,
                        parameters=sum(p.numel() for p in model.parameters()),
-                       encoder_from=args.encoder_from,
+                       encoder_from=args.encoder_from, init_from=args.init_from, lr=args.lr,
                        data=json.loads(data_summary.read_text()) if data_summary.exists() else None)
         log({"stage": "summary", **summary})
     digest = save_checkpoint(out, model, summary)

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from grasp_models.checkpoint_file import load_weights, read_checkpoint, write_checkpoint
-from policies.alignment.grounding import TEXT_FEATURES
+from grasp_models.language.grounding import TEXT_FEATURES
 from policies.alignment.model import AlignmentNet
 
 FORMAT = "graspenvs-alignment-policy"

@@ -6,9 +6,9 @@ observes):
 * ``proposals`` (B, K, 13) in the :data:`graspenvs.proposals.PROPOSAL_FIELDS` layout, ``proposal_mask`` (B, K);
 * ``points`` (B, M, 6) xyz + rgb (0–1), ``point_mask`` (B, M);
 * ``instruction`` (B, 384): the instruction clause's MiniLM embedding projected onto the seen
-  sentences (:meth:`policies.alignment.grounding.SeenProjection.project`);
+  sentences (:meth:`grasp_models.language.grounding.SeenProjection.project`);
 * ``colour`` (B, M, 2): each point's match to the instruction's colour name
-  (:func:`policies.alignment.grounding.colour_features`; zeros without a colour word).
+  (:func:`grasp_models.language.grounding.colour_features`; zeros without a colour word).
 
 Steps:
 
@@ -38,8 +38,8 @@ import math
 import torch
 from torch import nn
 
-from policies.alignment.grounding import COLOUR_FEATURES
-from policies.text_embedding import EMBEDDING_DIM
+from grasp_models.language.grounding import COLOUR_FEATURES
+from grasp_models.language.text_embedding import EMBEDDING_DIM
 
 POSITION_SCALE = 0.2   # m: positions are divided by this before the MLPs
 INITIAL_RADII = (0.02, 0.05, 0.10, 0.20)  # m: one per attention head (spatial bias)

@@ -8,11 +8,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from grasp_models.language.grounding import grounded_text
 from graspenvs.grasp_set import GraspSet
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposals import proposal_features, sample_scene_points
 from policies.alignment.checkpoint import load_checkpoint
-from policies.alignment.grounding import grounded_text
 from policies.heuristic import FailedGraspMemory
 
 
@@ -57,7 +57,7 @@ class AlignmentPolicy:
         The network sees the instruction's clause for ``phase`` (pick-n-place instructions join a
         pick and a place clause: :func:`graspenvs.language.instruction_for_phase`), as its MiniLM
         embedding projected onto the seen sentences, and each point's match to the clause's colour
-        name (:mod:`policies.alignment.grounding`; both cached per distinct clause).
+        name (:mod:`grasp_models.language.grounding`; both cached per distinct clause).
         """
         points, point_mask = sample_scene_points(obs, self.num_points, self.rng)
         text = instruction_for_phase(obs["instruction"], phase)

@@ -25,14 +25,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from policies.alignment.checkpoint import save_checkpoint
-from policies.alignment.grounding import (
+from grasp_models.language.grounding import (
     TEXT_FEATURES,
     colour_distance,
     colour_features,
     seen_projection,
     without_colour_words,
 )
+from policies.alignment.checkpoint import save_checkpoint
 from policies.alignment.model import AlignmentNet
 
 DEFAULT_CONFIG = {"dim": 64, "heads": 4, "neighbours": 8, "num_points": 512}

@@ -5,9 +5,9 @@ changes two things, so the network the agent trains is exactly :class:`policies.
 (and a behaviour-cloned checkpoint can initialise it):
 
 * ``instruction`` (384,) — the clause's MiniLM embedding **projected onto the seen sentences**
-  (:meth:`policies.alignment.grounding.SeenProjection.project`) instead of the wrapper's text;
+  (:meth:`grasp_models.language.grounding.SeenProjection.project`) instead of the wrapper's text;
 * ``colour`` (M, 2) — each observed point's match to the clause's colour name
-  (:func:`policies.alignment.grounding.colour_match`; zeros without a colour word).
+  (:func:`grasp_models.language.grounding.colour_match`; zeros without a colour word).
 
 It also offers ``action_masks()`` (the method sb3-contrib's ``MaskablePPO`` calls): the real
 proposals, minus grasps that already failed in this episode while others remain
@@ -23,11 +23,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from grasp_models.language.grounding import COLOUR_FEATURES, grounded_text
+from grasp_models.language.text_embedding import EMBEDDING_DIM
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposal_wrapper import ProposalActionWrapper
-from policies.alignment.grounding import COLOUR_FEATURES, grounded_text
 from policies.heuristic import FailedGraspMemory
-from policies.text_embedding import EMBEDDING_DIM
 
 
 class GroundedProposals(gym.Wrapper):

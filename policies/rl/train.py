@@ -311,8 +311,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     train_s = time.perf_counter() - t0
     venv.close()
     model.save(run / "ppo_model.zip")
+    from grasp_models.language.grounding import TEXT_FEATURES
     from policies.alignment.checkpoint import save_checkpoint
-    from policies.alignment.grounding import TEXT_FEATURES
 
     net = model.policy.actor_net
     save_checkpoint(run / "policy.pt", net,

@@ -38,7 +38,12 @@ import re
 import numpy as np
 import torch
 
-from policies.text_embedding import EMBEDDING_DIM, embed_instruction, encode_texts, normalise_text
+from grasp_models.language.text_embedding import (
+    EMBEDDING_DIM,
+    embed_instruction,
+    encode_texts,
+    normalise_text,
+)
 
 RENDER_OFFSET = 0.2   # observed rgb ≈ RENDER_OFFSET + RENDER_GAIN · albedo (measured, see module doc)
 RENDER_GAIN = 0.65
