@@ -255,7 +255,16 @@ class EvaluatedProposer:
             best grasps (step 5); ``min_score=None`` keeps all.
         balance_objects: with a segmentation, the final NMS first gives each object ⌈K / #objects⌉ of the
             K slots (:func:`~grasp_models.grasp_ops.grasp_nms`), so an instructed object with
-            lower-scored grasps still gets proposals; False: plain NMS by score.
+            lower-scored grasps still gets proposals; False: plain NMS by score. Default (None): True,
+            False for a language-conditioned base.
+
+    A **language-conditioned base** (``base.uses_instruction``, e.g. ``diffusion-lang``) gets the
+    instruction (``propose(..., instruction=)``) and reports each object's target probability
+    (``base.last_object_target``); then the GA population, the resampled objects (only objects at
+    least half as likely to be a target as the likeliest) and the final ranking use evaluator score ×
+    the grasp's object's target probability, and the returned scores are that product (≈ P(lifted) ×
+    P(an instructed object)), so ``top_score`` follows the instruction. The score floor still applies
+    to the evaluator score alone.
         seed: seed of the default rng; threads: torch intra-op threads while scoring (None: leave).
     """
 
@@ -263,7 +272,7 @@ class EvaluatedProposer:
                  refiner: GeneticRefiner | None = None, num_grasps: int = 64, nms_distance: float = 0.01,
                  nms_angle_deg: float = 20.0, resample_below: float | None = None, min_object_points: int = 30,
                  min_score: float | None = None, min_keep: int = 8,
-                 balance_objects: bool = True, seed: int = 0, threads: int | None = 1) -> None:
+                 balance_objects: bool | None = None, seed: int = 0, threads: int | None = 1) -> None:
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
         if isinstance(evaluator, (str, Path)):
@@ -277,18 +286,21 @@ class EvaluatedProposer:
         self.num_grasps = int(num_grasps)
         self.nms_distance, self.nms_cos = float(nms_distance), float(np.cos(np.deg2rad(nms_angle_deg)))
         self.seed, self.threads = int(seed), threads
-        self.balance_objects = bool(balance_objects)
+        self.uses_instruction = bool(getattr(base, "uses_instruction", False))
+        self.balance_objects = (not self.uses_instruction) if balance_objects is None else bool(balance_objects)
         self.resample_below = None if resample_below is None else float(resample_below)
         self.min_object_points = int(min_object_points)
         self.min_score = None if min_score is None else float(min_score)
         self.min_keep = int(min_keep)
         self._can_focus = "anchor_objects" in inspect.signature(base.propose).parameters
         self.last_stats: dict[str, int] = {}
+        self.last_object_target: dict[int, float] = {}  # the weights of the last call (language bases)
 
     def propose(self, points: np.ndarray, normals: np.ndarray | None = None,
                 segmentation: np.ndarray | None = None, rng: np.random.Generator | None = None,
-                colors: np.ndarray | None = None) -> GraspSet:
-        """Up to ``num_grasps`` feasible grasps sorted by evaluator score (world frame, as the base's).
+                colors: np.ndarray | None = None, instruction: str | None = None) -> GraspSet:
+        """Up to ``num_grasps`` feasible grasps sorted by evaluator score (world frame, as the base's;
+        × target probability for a language-conditioned base, which needs ``instruction``).
 
         ``last_stats`` afterwards holds the counts of each stage (base samples, feasible, returned).
         """
@@ -304,7 +316,17 @@ class EvaluatedProposer:
             # whatever the base's own; computed once per grasp and carried through the stages.
             return pos, rot, width, g.scores[ok].astype(np.float64), majority_object_ids(pts, seg, pos, rot, width)
 
-        g = self.base.propose(pts, normals=normals, segmentation=seg, rng=rng, colors=colors)
+        lang = {"instruction": instruction} if self.uses_instruction else {}
+        g = self.base.propose(pts, normals=normals, segmentation=seg, rng=rng, colors=colors, **lang)
+        target = dict(self.base.last_object_target) if self.uses_instruction else {}
+        self.last_object_target = target
+
+        def weight(object_ids: np.ndarray) -> np.ndarray:
+            """Target probability of each grasp's object (1 for an unconditioned base)."""
+            if not self.uses_instruction:
+                return np.ones(len(object_ids))
+            return np.array([target.get(int(o), 0.0) for o in object_ids])
+
         pos, rot, width, score, ids = feasible(g)
         self.last_stats = {"base": len(g), "feasible": len(pos)}
         resample = (self.resample_below is not None and self._can_focus and seg is not None
@@ -322,10 +344,12 @@ class EvaluatedProposer:
                 score = fitness(pos, rot, width) if len(pos) else np.zeros(0)
                 if resample:
                     weak = self._weak_objects(pts, seg, ids, score)
+                    if self.uses_instruction and len(weak):
+                        weak = weak[weight(weak) >= 0.5 * max(target.values(), default=0.0)]
                     self.last_stats["resampled_objects"] = len(weak)
                     if len(weak):
                         g2 = self.base.propose(pts, normals=normals, segmentation=seg, rng=rng, colors=colors,
-                                               anchor_objects=weak)
+                                               anchor_objects=weak, **lang)
                         p2, r2, w2, _, i2 = feasible(g2)
                         self.last_stats["resampled_feasible"] = len(p2)
                         if len(p2):
@@ -336,7 +360,7 @@ class EvaluatedProposer:
                     # The population: the best-scored grasps, spread over the objects like the final NMS
                     # (distance 0: nothing is a duplicate here), so weak objects' grasps get refined too.
                     groups = ids if self.balance_objects and seg is not None else None
-                    top = grasp_nms(pos, rot, score, self.refiner.population, 0.0, 1.0, groups)
+                    top = grasp_nms(pos, rot, score * weight(ids), self.refiner.population, 0.0, 1.0, groups)
                     rest = np.setdiff1d(np.arange(len(pos)), top)
                     p2, r2, w2, s2, ga = self.refiner.refine(fitness, self.constraints, cloud, pos[top], rot[top],
                                                          width[top], score[top], rng)
@@ -350,6 +374,7 @@ class EvaluatedProposer:
         if self.min_score is not None and self.evaluator is not None and len(score) > self.min_keep:
             keep = score >= min(self.min_score, np.sort(score)[-self.min_keep])
             pos, rot, width, score, ids = pos[keep], rot[keep], width[keep], score[keep], ids[keep]
+        score = score * weight(ids)
         sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos,
                         ids if self.balance_objects and seg is not None else None)
         self.last_stats["returned"] = len(sel)

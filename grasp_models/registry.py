@@ -5,6 +5,7 @@
 | ``diffusion`` | the diffusion model's samples (its K = ``candidates`` raw proposals) → constraint filter → grasp evaluator → objects whose best grasp scores < ``RESAMPLE_BELOW`` sampled again → genetic refinement → score floor ``MIN_SCORE`` → object-balanced NMS (:class:`~grasp_models.refined.EvaluatedProposer`) |
 | ``diffusion-raw`` | the diffusion model alone, ranked by its own quality head (:class:`~grasp_models.diffusion.proposer.DiffusionProposer`) |
 | ``diffusion-lang`` | the language-conditioned diffusion model (after LGrasp6D: instruction-conditioned, negative-prompt guidance ``guidance`` w = 0.5), ranked by predicted quality × P(on an instructed object); needs the instruction (:class:`~grasp_models.diffusion.proposer.DiffusionProposer` with ``diffusion_lang_v1.pt``) |
+| ``diffusion-lang+eval`` | ``diffusion-lang``'s samples through the ``diffusion`` composition (filter → evaluator → resampling of weak *likely-target* objects → GA → floor → NMS), ranked by evaluator score × the object's target probability |
 | ``antipodal`` | the analytic antipodal sampler (:class:`~grasp_models.antipodal.AntipodalProposer`) |
 | ``antipodal+eval`` | the antipodal sampler's grasps through the same filter → evaluator → refinement → floor → NMS (no resampling: the sampler cannot be aimed at objects) |
 | ``liegrasp`` | LieGrasPFormer: one forward pass regresses an se(3) grasp and a quality per grasp point, approach refinement, NMS (:class:`~grasp_models.liegrasp.proposer.LieGraspProposer`) |
@@ -25,7 +26,7 @@ from graspenvs.plugins import PROPOSER_GROUP, names_with_plugins, resolve
 from graspenvs.proposals import GraspProposer
 
 DEFAULT_CANDIDATES = 128  # raw samples the composed proposers ask their base for
-RESAMPLE_BELOW = {"diffusion-raw": 0.7}  # evaluator-guided resampling threshold per base (None: off)
+RESAMPLE_BELOW = {"diffusion-raw": 0.7, "diffusion-lang": 0.7}  # evaluator-guided resampling threshold per base (None: off)
 MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no grasp (best 8 always kept)
 # The proposer of the CLI, the Table-4 matrix and the default job: the composed diffusion proposer. Since
 # 2026-12-18 it is ahead of or level with (within noise) every other shipped proposer in the oracle pick rollouts (same code,
@@ -86,7 +87,7 @@ def _evaluated(base_name: str):
 
 
 PROPOSERS = {"antipodal": _antipodal, "diffusion-raw": _diffusion_raw, "diffusion": _evaluated("diffusion-raw"),
-             "diffusion-lang": _diffusion_lang,
+             "diffusion-lang": _diffusion_lang, "diffusion-lang+eval": _evaluated("diffusion-lang"),
              "antipodal+eval": _evaluated("antipodal"), "liegrasp": _liegrasp,
              "liegrasp-pointnet": _liegrasp_pointnet, "liegrasp+eval": _evaluated("liegrasp")}
 PROPOSER_NAMES = tuple(PROPOSERS)

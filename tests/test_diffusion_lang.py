@@ -134,3 +134,26 @@ def test_segment_pool_gives_each_point_its_objects_mean_and_max():
     torch.testing.assert_close(out[0, 2], out[0, 0])
     torch.testing.assert_close(out[0, 1], torch.tensor([3.0, 0.0, 3.0, 0.0]))
     torch.testing.assert_close(out[0, 3], torch.zeros(4))                        # no segment
+
+
+def test_evaluated_composition_passes_the_instruction_and_ranks_by_target(small_env):
+    from grasp_models.registry import make_proposer
+    from graspenvs.proposals import propose_for_phase
+
+    prop = make_proposer("diffusion-lang+eval", num_grasps=16)
+    assert prop.uses_instruction and not prop.balance_objects
+    assert not make_proposer("antipodal+eval", num_grasps=16).uses_instruction
+    obs, info = small_env.reset(seed=12)
+    a, b = (propose_for_phase(obs, info, prop, None, np.random.default_rng(5), small_env.action_space)
+            for _ in range(2))
+    assert 0 < len(a) <= 16
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert np.all(np.diff(a.scores) <= 0) and np.all((a.scores >= 0) & (a.scores <= 1))
+    # returned score = evaluator score × the object's target probability
+    target = prop.last_object_target
+    assert target and all(0.0 <= p <= 1.0 for p in target.values())
+    w = np.array([target.get(int(o), 0.0) for o in a.object_ids])
+    assert w.min() < 0.9                         # the weighting matters on this scene
+    ev = prop.evaluator.score(prop.constraints.cloud(obs["points"][obs["valid"] > 0]), a.positions, a.rotations,
+                              a.widths, np.random.default_rng(0))
+    np.testing.assert_allclose(a.scores, ev * w, atol=0.1)

@@ -142,6 +142,8 @@ class DiffusionProposer:
         self.open_fallback = open_fallback
         self.rescore = bool(rescore)
         self.uses_instruction = self.model.text_conditioned
+        # conditioned checkpoints: segmentation id → mean target probability of its points, last call
+        self.last_object_target: dict[int, float] = {}
         self.balance_objects = (not self.uses_instruction) if balance_objects is None else bool(balance_objects)
         self.guidance = float(guidance)
         if not np.isfinite(self.guidance) or self.guidance < 0:
@@ -236,7 +238,11 @@ class DiffusionProposer:
             vec = torch.from_numpy(encode_grasps(rot, pos, width, mp.xyz[anc]))
             score = self.model.grasp_quality(out["context"], torch.from_numpy(anc), vec).double().numpy()
         if self.uses_instruction:  # ≈ P(lifted) × P(the anchor lies on an instructed object)
-            score = score * out["target"].double().numpy()[anchors[keep]]
+            t_prob = out["target"].double().numpy()
+            score = score * t_prob[anchors[keep]]
+            obj = ~mp.is_table & (point_object >= 0)
+            self.last_object_target = {int(o): float(t_prob[obj & (point_object == o)].mean())
+                                       for o in np.unique(point_object[obj])}
         ids = majority_object_ids(pts, segmentation, pos, rot, width)
         sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos,
                         ids if balance else None)
