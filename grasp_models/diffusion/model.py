@@ -35,8 +35,8 @@ mean and max of f_p over the point's segment (its object), h_G] whose hidden lay
 gives P(the point lies on an instructed object), trained with binary cross-entropy on the object
 points (label: the point's object is an acceptable target). The segment pooling (the env's
 segmentation, which the proposers get anyway) lets the head judge an object by all of its points
-rather than one neighbourhood: target share of the top-10 on the seen pick cases 38 → see
-docs/results.md.
+rather than one neighbourhood: target share of the top-10 on the pick cases 38.3 → 43.0 % (seen),
+34.0 → 43.3 % (unseen) with it (docs/models.md).
 Choice (our model draws grasps at anchor points, LGrasp6D generates them from the whole scene):
 the anchors are drawn ∝ (graspability × target probability)², so the local diffusion samples grasps
 on the instructed objects; the graspability head keeps its instruction-free labels (a dense
