@@ -84,7 +84,6 @@ def make_sample(scene: dict[str, np.ndarray], rng: np.random.Generator, cfg: dic
         targets = text.pop("targets")
         text["target"] = np.where(point_object < 0, -1.0, np.isin(point_object, targets)).astype(np.float32)
         text["target"][mp.is_table] = -1.0
-        text["segment"] = compact_segments(point_object, mp.is_table)
     views = [geometry(x)]
     cams = scene["camera"]
     for cam in np.unique(cams):
@@ -104,18 +103,31 @@ def compact_segments(point_object: np.ndarray, is_table: np.ndarray) -> np.ndarr
     return np.where(seg < 0, -1, inv).astype(np.int64)
 
 
+def text_inputs(mp, instruction: str, point_object: np.ndarray) -> dict[str, np.ndarray]:
+    """What a language-conditioned model reads for model points ``mp`` (training and the proposer):
+    ``embedding`` (384,) the instruction's seen-sentence projection, ``match`` (N, 2) the colour match
+    of the object points (0 on the table), ``segment`` (N,) :func:`compact_segments` of
+    ``point_object`` (segmentation id per model point)."""
+    from grasp_models.language.grounding import colour_match, seen_projection
+
+    mask = (~mp.is_table).astype(np.float32)
+    return {"embedding": np.array(seen_projection().project(instruction)),
+            "match": colour_match(mp.rgb, mask, instruction),
+            "segment": compact_segments(point_object, mp.is_table)}
+
+
 NEGATIVE_TRIES = 8  # draws of a second instruction with disjoint targets before giving up
 
 
 def instruction_sample(scene: dict[str, np.ndarray], mp, rng: np.random.Generator) -> dict | None:
     """A seen pick instruction for the objects in view of a scene file and its grounded text (module
-    doc): {"instruction", "embedding" (384,), "match" (N, 2), "negative" (384,), "targets" (scene
-    indices)}; None when no object is in view.
+    doc): {"instruction", :func:`text_inputs`' arrays, "negative" (384,), "targets" (scene indices)};
+    None when no object is in view.
 
     Raises:
         KeyError: a scene file without ``object_ids`` (written by ``data_gen`` since 2026-12-18).
     """
-    from grasp_models.language.grounding import colour_match, seen_projection
+    from grasp_models.language.grounding import seen_projection
     from graspenvs.language import make_pick_instruction
     from graspenvs.objects import load_catalogue
 
@@ -135,11 +147,8 @@ def instruction_sample(scene: dict[str, np.ndarray], mp, rng: np.random.Generato
         if not np.isin(in_view[list(other.target_indices)], targets).any():
             negative = seen_projection().project(other.text)
             break
-    mask = np.ones(len(mp.xyz), np.float32)
-    mask[mp.is_table] = 0.0
-    return {"instruction": ins.text, "embedding": np.array(seen_projection().project(ins.text)),
-            "match": colour_match(mp.rgb, mask, ins.text), "negative": np.array(negative),
-            "targets": targets}
+    return {"instruction": ins.text, **text_inputs(mp, ins.text, scene["segmentation"][mp.index]),
+            "negative": np.array(negative), "targets": targets}
 
 
 def load_scenes(folder: str | Path, limit: int | None = None) -> list[dict[str, np.ndarray]]:

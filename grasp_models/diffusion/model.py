@@ -290,7 +290,7 @@ class DiffusionGraspModel(nn.Module):
         ``anchor_choice(graspability (N,) numpy, is_table (N,) numpy) -> (M,) numpy indices`` picks the
         anchor points (the proposer draws them from its rng; a conditioned model passes graspability ×
         target probability). ``text`` (conditioned models only): {"embedding" (1, 384), "match" (1, N,
-        2)}; ``guidance``: the negative-prompt weight w (module doc). Returns ``anchors`` (M·S,),
+        2), "segment" (1, N)} (:func:`~.dataset.text_inputs`); ``guidance``: the negative-prompt weight w (module doc). Returns ``anchors`` (M·S,),
         ``grasps`` (M·S, 10) vectors, ``quality`` (M·S,) probabilities, ``graspability`` (N,),
         ``target`` (N,) P(on an instructed object) or None.
         """

@@ -41,7 +41,7 @@ import numpy as np
 import torch
 
 from grasp_models.diffusion.checkpoint import load_checkpoint
-from grasp_models.diffusion.dataset import knn_graph
+from grasp_models.diffusion.dataset import knn_graph, text_inputs
 from grasp_models.diffusion.points import (
     TABLE_EPS,
     TABLE_Z,
@@ -217,7 +217,8 @@ class DiffusionProposer:
         prev = torch.get_num_threads()
         if self.threads is not None:
             torch.set_num_threads(self.threads)
-        text = self._text_inputs(mp, instruction, point_object) if self.uses_instruction else None
+        text = ({k: torch.from_numpy(v)[None] for k, v in text_inputs(mp, instruction, point_object).items()}
+                if self.uses_instruction else None)
         try:
             out = self.model.sample(x, nbrs, torch_seed, choose, text=text, guidance=self.guidance)
         finally:
@@ -247,18 +248,6 @@ class DiffusionProposer:
         sel = grasp_nms(pos, rot, score, self.num_grasps, self.nms_distance, self.nms_cos,
                         ids if balance else None)
         return GraspSet.from_matrices(pos[sel], rot[sel], width[sel], score[sel], ids[sel])
-
-    @staticmethod
-    def _text_inputs(mp, instruction: str, point_object: np.ndarray) -> dict[str, torch.Tensor]:
-        """The conditioned model's inputs for model points ``mp`` (see :mod:`.model`): the grounded
-        instruction and each point's segment (``point_object``: segmentation id per model point)."""
-        from grasp_models.diffusion.dataset import compact_segments
-        from grasp_models.language.grounding import colour_match, seen_projection
-
-        mask = (~mp.is_table).astype(np.float32)
-        return {"embedding": torch.from_numpy(np.array(seen_projection().project(instruction)))[None],
-                "match": torch.from_numpy(colour_match(mp.rgb, mask, instruction))[None],
-                "segment": torch.from_numpy(compact_segments(point_object, mp.is_table))[None]}
 
     # ------------------------------------------------------------------ filters
     def _filter(self, pts, pos, rot, width, score, open_fallback: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
