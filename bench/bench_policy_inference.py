@@ -1,6 +1,7 @@
 """Policy decision time: one ``act`` call for K = 64 proposals (target ≤ 50 ms for the A²-style policy).
 
-Times every policy on the same observations and proposals (pick scenes and a place scene): the
+Times every policy on the same observations and proposals (pick scenes, a seen and an unseen place
+scene): the
 A²-style alignment policy with 1 and 2 torch threads (point sampling, features, instruction
 encoding and the network: everything ``act`` does) with the instruction's text features cached
 (every decision after the first of an instruction) and uncached (the MiniLM encoding and the
@@ -35,13 +36,16 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=4321)
     args = ap.parse_args()
     states = []
-    for env_id, n in (("graspenvs/ClutterPick-v0", args.scenes), ("graspenvs/ClutterPlace-v0", 1)):
-        env = gym.make(env_id)
+    # the unseen place scene: its reference is no seen label, so a2 also runs the shape grounding
+    # (grasp_models/language/shape_grounding.py) on the full camera cloud
+    for env_id, n, split in (("graspenvs/ClutterPick-v0", args.scenes, "seen"), ("graspenvs/ClutterPlace-v0", 1, "seen"),
+                             ("graspenvs/ClutterPlace-v0", 1, "unseen")):
+        env = gym.make(env_id, split=split)
         for s in range(n):
             obs, info = env.reset(seed=args.seed + s)
             props = top_scored(propose_for_phase(obs, info, make_proposer("antipodal"), make_place_proposer(),
                                                  np.random.default_rng(s), env.action_space), 64)
-            states.append((env_id.split("/")[1], obs, info, props))
+            states.append((env_id.split("/")[1].split("-")[0] + ("" if split == "seen" else " unseen"), obs, info, props))
         env.close()
     policies = {f"a2 ({t} thread{'s' if t > 1 else ''})": PhasePolicy(*[AlignmentPolicy(threads=t)] * 2) for t in (1, 2)}
     policies["a2 uncached (1)"] = policies["a2 (1 thread)"]

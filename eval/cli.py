@@ -12,6 +12,7 @@ Examples::
     graspenvs-eval make-cases --task place            # regenerate the committed benchmark cases
     graspenvs-eval --task pick --max-cases 1 --runs 2 --record rec/ --video vid/ --out results/look
     graspenvs-eval report results/pick_seen results/look --out report/   # Markdown + PNG plots
+    graspenvs-eval compare results/a results/b       # paired tests on the same scenes (McNemar, Wilcoxon)
 
 Results stream to ``OUT/episodes.jsonl`` (one line per finished episode); ``OUT/summary.json`` is
 recomputed from those records at the end. Re-running with the same ``--out`` resumes.
@@ -113,6 +114,10 @@ def main(argv: list[str] | None = None) -> int:
         from eval.matrix import matrix_cli
 
         return matrix_cli(argv[1:])
+    if argv and argv[0] == "compare":
+        from eval.compare import compare_cli
+
+        return compare_cli(argv[1:])
     if argv and argv[0] == "report":
         from eval.report import report_cli
 

@@ -120,3 +120,22 @@ def test_eval_with_record_and_video_in_worker_processes_then_report(tmp_path):
     assert "record_dir" not in json.dumps(meta) and "render_mode" not in json.dumps(meta)  # resumable either way
     assert main(["report", str(out), "--out", str(tmp_path / "rep")]) == 0
     assert all((tmp_path / "rep" / name).exists() for name in PLOTS)
+
+
+def test_compare_pairs_episodes_by_case_and_seed(two_results, tmp_path, capsys):
+    from eval.compare import paired
+
+    a, b = two_results
+    EpisodeLog(a).extend([{**_episode("pick_seen_02", 0, True, [""]), "policy": "oracle"}])   # only in A
+    s = paired(a, b)
+    assert s["pairs"] == 4 and s["unpaired"] == 1
+    assert (s["only_a"], s["only_b"]) == (2, 0) and s["p_success"] == pytest.approx(0.5)    # exact binomial
+    assert s["steps_all_diff"] == pytest.approx(((1 - 8) + (2 - 3) + (2 - 8) + (1 - 1)) / 4)
+    assert s["steps_success_b"] == pytest.approx(2.0)                                      # 3 and 1 attempts
+    same = paired(b, b)
+    assert same["only_a"] == same["only_b"] == 0 and same["p_success"] == 1.0 and same["p_steps"] == 1.0
+    assert main(["compare", str(a), str(b)]) == 0
+    assert "only A: 2, only B: 0" in capsys.readouterr().out
+    other = _result_dir(tmp_path / "other", "random", [{**_episode("pick_seen_00", 0, True, [""]), "seed": 99}])
+    assert main(["compare", str(a), str(other)]) == 2
+    assert "share no (case, seed)" in capsys.readouterr().err

@@ -148,6 +148,12 @@ def test_two_worker_training_run_saves_a_policy_that_round_trips(tmp_path):
     assert summary["env_steps"] >= 200 and len(rows) == summary["episodes"] > 0
     again = main(["--evaluate", str(run)])         # re-evaluating a finished run reads its files back
     assert again["episodes"] == summary["episodes"] and again["env_steps"] == summary["env_steps"]
+    own = (run / "evaluation.json").read_text()
+    other = main(["--evaluate", str(run), "--eval-episodes", "1", "--eval-seed", "7", "--baselines"])
+    assert other["held_out_seed"] == 7 and set(other["held_out"]) == {"ppo"}   # another held-out set, no baselines
+    assert other["held_out"]["ppo"]["episodes"] == 1 and (run / "eval_ppo_seed7_n1").is_dir()
+    assert json.loads((run / "evaluation_seed7_n1.json").read_text())["held_out_seed"] == 7
+    assert (run / "evaluation.json").read_text() == own          # the run's own evaluation is kept
     hyper = json.loads((run / "hyperparameters.json").read_text())
     assert hyper["n_envs"] == 2 and hyper["critic_warmup"] == 1
     assert hyper["gamma"] == 0.0                  # pick: each attempt's return is its own outcome

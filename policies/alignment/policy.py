@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from grasp_models.language.grounding import grounded_text
+from grasp_models.language.grounding import grounded_observation
 from graspenvs.grasp_set import GraspSet
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposals import proposal_features, sample_scene_points
@@ -57,11 +57,13 @@ class AlignmentPolicy:
         The network sees the instruction's clause for ``phase`` (pick-n-place instructions join a
         pick and a place clause: :func:`graspenvs.language.instruction_for_phase`), as its MiniLM
         embedding projected onto the seen sentences, and each point's match to the clause's colour
-        name (:mod:`grasp_models.language.grounding`; both cached per distinct clause).
+        name (:mod:`grasp_models.language.grounding`; both cached per distinct clause); for a place
+        reference that is not a seen label, the colour match stays on the same-coloured object whose
+        shape fits the name (:mod:`grasp_models.language.shape_grounding`).
         """
         points, point_mask = sample_scene_points(obs, self.num_points, self.rng)
         text = instruction_for_phase(obs["instruction"], phase)
-        instruction, colour = grounded_text(text, points, point_mask)
+        instruction, colour = grounded_observation(text, obs, points, point_mask)
         x = [torch.from_numpy(proposal_features(proposals))[None], torch.ones(1, len(proposals)),
              torch.from_numpy(points)[None], torch.from_numpy(point_mask)[None],
              torch.from_numpy(instruction)[None], torch.from_numpy(colour)[None]]

@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from grasp_models.language.grounding import COLOUR_FEATURES, grounded_text
+from grasp_models.language.grounding import COLOUR_FEATURES, grounded_observation
 from grasp_models.language.text_embedding import EMBEDDING_DIM
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposal_wrapper import ProposalActionWrapper
@@ -49,7 +49,7 @@ class GroundedProposals(gym.Wrapper):
         phase = base.last_info.get("phase", "grasp")
         text = instruction_for_phase(base.last_obs["instruction"], phase)
         obs = dict(obs)
-        obs["instruction"], obs["colour"] = grounded_text(text, obs["points"], obs["point_mask"])
+        obs["instruction"], obs["colour"] = grounded_observation(text, base.last_obs, obs["points"], obs["point_mask"])
         mask = obs["proposal_mask"] > 0
         if phase != "place" and mask.any():
             mask[: len(base.proposals)] &= self.memory.allowed(base.proposals)

@@ -42,6 +42,7 @@ import csv
 import datetime as dt
 import functools
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -53,6 +54,7 @@ import torch
 from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE
 
 BASELINES = ("random", "top_score", "oracle", "a2")
+HELD_OUT_FLAGS = ("eval_episodes", "eval_seed", "baselines")  # what --evaluate may replace
 # Discount per attempt when --gamma is not given. Pick: 0, so the return of an attempt is 1 exactly
 # when it lifts a target. With 0.95 a wrong choice's return still holds the discounted success of the
 # later, mostly random attempts (random succeeds in two episodes of three), so the contrast between a
@@ -104,7 +106,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     a("--run-name", default=None, help="run folder name (default: {task}_{init}_{UTC timestamp})")
     a("--evaluate", default=None, metavar="RUN",
       help="no training: evaluate the finished run folder RUN (its hyperparameters.json, policy.pt and "
-           "learning_curve.csv) on the held-out scenes and redraw its plot")
+           "learning_curve.csv) on the held-out scenes and redraw its plot; --eval-episodes, --eval-seed and "
+           "--baselines given with it replace the run's own (another held-out set: its results go to "
+           "RUN/eval_ppo_seed{S}_n{N}/ and RUN/evaluation_seed{S}_n{N}.json, the run's own files stay)")
     return ap.parse_args(argv)
 
 
@@ -286,7 +290,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.evaluate is not None:
         run = Path(args.evaluate)
         saved = json.loads((run / "hyperparameters.json").read_text())
-        args = argparse.Namespace(**{**saved, "evaluate": str(run)})
+        given = sys.argv[1:] if argv is None else argv
+        held_out = {k: getattr(args, k) for k in HELD_OUT_FLAGS if "--" + k.replace("_", "-") in given}
+        args = argparse.Namespace(**{**saved, **held_out, "evaluate": str(run),
+                                     "run_held_out": (saved["eval_seed"], saved["eval_episodes"])})
         with open(run / "learning_curve.csv") as f:
             rows = [{k: int(v) for k, v in r.items()} for r in csv.DictReader(f)]
         meta = torch.load(run / "policy.pt", weights_only=True).get("meta", {})
@@ -325,24 +332,27 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 def finish(args: argparse.Namespace, run: Path, rows: list[dict], train_s: float, env_steps: int) -> dict[str, Any]:
-    """Held-out evaluation of the run's policy and the baselines, ``evaluation.json`` and the plot."""
+    """Held-out evaluation of the run's policy and the baselines, ``evaluation.json`` and the plot
+    (``evaluation_seed{S}_n{N}.json`` and no plot for a held-out set other than the run's own)."""
     evaluation: dict[str, dict] = {}
+    own = getattr(args, "run_held_out", (args.eval_seed, args.eval_episodes)) == (args.eval_seed, args.eval_episodes)
+    suffix = "" if own else f"_seed{args.eval_seed}_n{args.eval_episodes}"
     if args.eval_episodes > 0:
         shared = (Path(args.out) / "baselines" /
                   f"{args.task}_{args.split}_{args.proposer}_seed{args.eval_seed}_n{args.eval_episodes}")
         for b in args.baselines:
             evaluation[b] = evaluate(args, b, shared / b)
-        evaluation["ppo"] = evaluate(args, "ppo", run / "eval_ppo", checkpoint=run / "policy.pt")
+        evaluation["ppo"] = evaluate(args, "ppo", run / f"eval_ppo{suffix}", checkpoint=run / "policy.pt")
     succ = np.array([r["success"] for r in rows], float)
     summary = {"run": run.name, "env_steps": env_steps, "episodes": len(rows), "train_time_s": round(train_s, 1),
                "train_success_first_window": float(succ[: args.window].mean()) if len(succ) else None,
                "train_success_last_window": float(succ[-args.window:].mean()) if len(succ) else None,
-               "held_out": evaluation}
-    (run / "evaluation.json").write_text(json.dumps(summary, indent=2))
-    if rows:
+               "held_out_seed": args.eval_seed, "held_out": evaluation}
+    (run / f"evaluation{suffix}.json").write_text(json.dumps(summary, indent=2))
+    if rows and own:
         plot(rows, evaluation, args, run / "learning_curve.png")
     print(json.dumps(summary, indent=2))
-    print(f"wrote {run}/: hyperparameters.json learning_curve.csv learning_curve.png evaluation.json policy.pt ppo_model.zip")
+    print(f"wrote {run}/evaluation{suffix}.json" + ("" if own else f" and {run}/eval_ppo{suffix}/"))
     return summary
 
 
