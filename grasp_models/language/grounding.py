@@ -140,16 +140,6 @@ def grounded_text(text: str, points: np.ndarray, point_mask: np.ndarray) -> tupl
             colour_match(points[:, 3:], point_mask, text))
 
 
-def grounded_observation(text: str, obs: dict, points: np.ndarray, point_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`grounded_text` for a policy that also has the env's full camera cloud ``obs``: the colour
-    match of an unseen, coloured place reference is kept on the object whose shape fits its name
-    (:func:`grasp_models.language.shape_grounding.disambiguate_reference`)."""
-    from grasp_models.language.shape_grounding import disambiguate_reference
-
-    instruction, colour = grounded_text(text, points, point_mask)
-    return instruction, disambiguate_reference(text, obs, points, point_mask, colour)
-
-
 def without_colour_words(text: str) -> str:
     """``text`` with its colour carried by the colour match only: a place clause gets the neutral
     reference ("put it near the blue mug" → "put it near the object"); any other text loses its first

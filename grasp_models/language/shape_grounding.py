@@ -48,6 +48,15 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from grasp_models.language.grounding import (
+    colour_match,
+    grounded_text,
+    parse_place_clause,
+    seen_projection,
+    without_colour_words,
+)
+from grasp_models.language.text_embedding import embed_instruction, encode_texts
+
 CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "shape_classifier_v1.json"
 OBJECT_MIN_Z = 0.005       # m: cloud points above the table top (as graspenvs.proposals.OBJECT_MIN_Z)
 VOXEL = 0.004              # m: clouds are thinned to one point per voxel before description / clustering
@@ -199,16 +208,11 @@ def shipped_classifier() -> ShapeClassifier:
 
 @functools.cache
 def _category_embeddings(categories: tuple[str, ...]) -> np.ndarray:
-    from grasp_models.language.text_embedding import encode_texts
-
     return encode_texts([NOUN_CONTEXT.format(c) for c in categories])
 
 
 def shape_scores(reference: str, descriptors: np.ndarray, classifier: ShapeClassifier | None = None) -> np.ndarray:
     """(N,) ConSE cosine between the reference phrase (its colour word removed) and each object (module doc)."""
-    from grasp_models.language.grounding import without_colour_words
-    from grasp_models.language.text_embedding import embed_instruction
-
     clf = classifier or shipped_classifier()
     proba = clf.predict_proba(descriptors)
     emb = _category_embeddings(clf.categories)                      # (C, 384)
@@ -240,6 +244,14 @@ def colour_objects(xyz: np.ndarray, match: np.ndarray) -> list[np.ndarray]:
     return [o for o in out if len(o) >= MIN_OBJECT_POINTS]
 
 
+def grounded_observation(text: str, obs: dict, points: np.ndarray, point_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`~grasp_models.language.grounding.grounded_text` for a policy that also has the env's full
+    camera cloud ``obs``: the colour match of an unseen, coloured place reference is kept on the object
+    whose shape fits its name (:func:`disambiguate_reference`)."""
+    instruction, colour = grounded_text(text, points, point_mask)
+    return instruction, disambiguate_reference(text, obs, points, point_mask, colour)
+
+
 def disambiguate_reference(text: str, obs: dict, points: np.ndarray, point_mask: np.ndarray,
                            colour: np.ndarray) -> np.ndarray:
     """``colour`` (M, 2) of the sampled ``points`` (M, 6) with the colour match kept on the object whose
@@ -247,8 +259,6 @@ def disambiguate_reference(text: str, obs: dict, points: np.ndarray, point_mask:
 
     ``obs`` is the env's observation (``points``, ``rgb``, ``valid``: the full camera cloud).
     """
-    from grasp_models.language.grounding import colour_match, parse_place_clause, seen_projection
-
     place = parse_place_clause(text)
     if place is None or not colour.any():
         return colour
@@ -288,7 +298,6 @@ def collect(scenes: int, seed: int, num_objects: tuple[int, ...] = (8, 15)) -> t
     from tqdm import tqdm
 
     import graspenvs  # noqa: F401 — registers the envs
-    from grasp_models.language.grounding import colour_match
 
     envs = {n: gym.make("graspenvs/ClutterPick-v0", split="seen", num_objects=n) for n in num_objects}
     x, y = [], []

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from grasp_models.language.grounding import grounded_observation
+from grasp_models.language.shape_grounding import grounded_observation
 from graspenvs.grasp_set import GraspSet
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposals import proposal_features, sample_scene_points

@@ -23,7 +23,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from grasp_models.language.grounding import COLOUR_FEATURES, grounded_observation
+from grasp_models.language.grounding import COLOUR_FEATURES
+from grasp_models.language.shape_grounding import grounded_observation
 from grasp_models.language.text_embedding import EMBEDDING_DIM
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposal_wrapper import ProposalActionWrapper
