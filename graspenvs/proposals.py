@@ -124,6 +124,12 @@ def proposal_features(proposals: GraspSet) -> np.ndarray:
     return out
 
 
+def object_point_indices(obs: dict[str, Any], min_z: float = OBJECT_MIN_Z) -> np.ndarray:
+    """Indices of the observation's valid cloud points higher than ``min_z`` (m; default: above the
+    table top, i.e. on objects — or the robot)."""
+    return np.flatnonzero((np.asarray(obs["valid"]) > 0) & (obs["points"][:, 2] > min_z))
+
+
 def sample_scene_points(obs: dict[str, Any], num_points: int, rng: np.random.Generator,
                         min_z: float = OBJECT_MIN_Z) -> tuple[np.ndarray, np.ndarray]:
     """``num_points`` valid cloud points higher than ``min_z`` (m; default: above the table top, so
@@ -133,7 +139,7 @@ def sample_scene_points(obs: dict[str, Any], num_points: int, rng: np.random.Gen
 
     Sampled without replacement with ``rng`` (the same rng state gives the same points).
     """
-    idx = np.flatnonzero((obs["valid"] > 0) & (obs["points"][:, 2] > min_z))
+    idx = object_point_indices(obs, min_z)
     out = np.zeros((num_points, 6), dtype=np.float32)
     mask = np.zeros(num_points, dtype=np.float32)
     if len(idx) == 0:

@@ -82,7 +82,7 @@ def two_red_objects():
 
     import graspenvs  # noqa: F401
     from graspenvs.objects import load_catalogue
-    from graspenvs.proposals import sample_scene_points
+    from graspenvs.proposals import object_point_indices, sample_scene_points
     from graspenvs.scene import ClutterScene
 
     cat = load_catalogue()
@@ -93,7 +93,7 @@ def two_red_objects():
     obs, _ = env.reset(seed=0, options={"scene": scene.to_dict()})
     env.close()
     points, mask = sample_scene_points(obs, 512, np.random.default_rng(0))
-    keep = np.flatnonzero((obs["valid"] > 0) & (obs["points"][:, 2] > sg.OBJECT_MIN_Z))
+    keep = object_point_indices(obs)
     from scipy.spatial import cKDTree
 
     _, nearest = cKDTree(obs["points"][keep]).query(points[:, :3])

@@ -56,9 +56,9 @@ from grasp_models.language.grounding import (
     without_colour_words,
 )
 from grasp_models.language.text_embedding import embed_instruction, encode_texts
+from graspenvs.proposals import object_point_indices
 
 CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "shape_classifier_v1.json"
-OBJECT_MIN_Z = 0.005       # m: cloud points above the table top (as graspenvs.proposals.OBJECT_MIN_Z)
 VOXEL = 0.004              # m: clouds are thinned to one point per voxel before description / clustering
 CLUSTER_RADIUS = 0.008     # m: colour-matching points closer than this belong to one object
 MIN_OBJECT_POINTS = 20     # thinned points: smaller colour blobs are not objects (specks, edges)
@@ -203,6 +203,7 @@ def train(descriptors: np.ndarray, labels: list[str], steps: int = 3000, l2: flo
 
 @functools.cache
 def shipped_classifier() -> ShapeClassifier:
+    """The shipped classifier (:data:`CHECKPOINT`), read once per process."""
     return ShapeClassifier.load(CHECKPOINT)
 
 
@@ -227,6 +228,11 @@ def shape_scores(reference: str, descriptors: np.ndarray, classifier: ShapeClass
     vec /= np.linalg.norm(vec, axis=1, keepdims=True).clip(1e-9)
     u = embed_instruction(NOUN_CONTEXT.format(without_colour_words(reference))) - centre
     return vec @ (u / max(float(np.linalg.norm(u)), 1e-9))
+
+
+def _relative_colour_match(rgb: np.ndarray, text: str) -> np.ndarray:
+    """(N,) relative colour match (:func:`~grasp_models.language.grounding.colour_match`) of uint8 colours."""
+    return colour_match(np.asarray(rgb, np.float32) / 255.0, np.ones(len(rgb), np.float32), text)[:, 1]
 
 
 def colour_objects(xyz: np.ndarray, match: np.ndarray) -> list[np.ndarray]:
@@ -265,9 +271,9 @@ def disambiguate_reference(text: str, obs: dict, points: np.ndarray, point_mask:
     reference = place[2]
     if seen_projection().known_reference(reference):
         return colour
-    keep = np.flatnonzero((np.asarray(obs["valid"]) > 0) & (obs["points"][:, 2] > OBJECT_MIN_Z))
+    keep = object_point_indices(obs)
     xyz = np.asarray(obs["points"][keep], np.float64)
-    match = colour_match(obs["rgb"][keep].astype(np.float32) / 255.0, np.ones(len(keep), np.float32), text)[:, 1]
+    match = _relative_colour_match(obs["rgb"][keep], text)
     tcp = np.asarray(obs["tcp_pose"][:3], np.float64)
     objects = [o for o in colour_objects(xyz, match)
                if np.linalg.norm(xyz[o] - tcp, axis=1).min() > HELD_RADIUS and xyz[o, 2].min() <= MAX_OBJECT_BOTTOM]
@@ -304,13 +310,12 @@ def collect(scenes: int, seed: int, num_objects: tuple[int, ...] = (8, 15)) -> t
     for s in tqdm(range(scenes), desc="shape descriptors", unit="scene"):
         env = envs[num_objects[s % len(num_objects)]]
         obs, _ = env.reset(seed=seed + s)
-        keep = np.flatnonzero((obs["valid"] > 0) & (obs["points"][:, 2] > OBJECT_MIN_Z))
+        keep = object_point_indices(obs)
         xyz, seg = obs["points"][keep].astype(np.float64), obs["segmentation"][keep]
-        rgb = obs["rgb"][keep].astype(np.float32) / 255.0
         for i, spec in enumerate(env.unwrapped.specs):
             if not spec.colours:
                 continue
-            match = colour_match(rgb, np.ones(len(keep), np.float32), spec.colours[0])[:, 1]
+            match = _relative_colour_match(obs["rgb"][keep], spec.colours[0])
             blobs = colour_objects(xyz, np.where(seg == i, match, 0.0))
             if blobs:
                 x.append(shape_descriptor(xyz[max(blobs, key=len)]))
