@@ -37,6 +37,10 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
   rises steeply as it is moved down its approach (unseen cross block, case ``pick_unseen_00``: 0.69 →
   0.91 at 6 mm deeper, and physics lifts the deeper ones while the sampled one slips), so every
   individual is first tried at ``depth_steps`` deeper before the random generations.
+* **A yaw line search, opt-in** (``yaw_steps_deg``): turns about each grasp's approach, before the
+  depth search. On the cross block it finds the tip-to-tip closing the sampler misses, but on 30 + 30
+  held-out scenes and the unseen pick rollouts it did not pay for its ~45 ms (docs/results.md), so the
+  default is off.
 * **Infeasible children die** (fitness −∞): refinement never returns a grasp that violates a constraint.
 * **A child must be fitter by ``min_gain``** to replace its parent: the evaluator's score of one pose
   varies by a few hundredths with the crop's point subset, and without a margin the GA would climb
@@ -100,6 +104,12 @@ class GeneticRefiner:
             deterministic line search for the commonest fault (a TCP sitting high on a low object),
             which the random depth mutation finds in 3 generations only for some individuals. Deeper
             only: a grasp too deep collides, and the base's filter already moves those back.
+        yaw_steps_deg: before the depth search every individual is tried turned by each of these angles
+            (degrees) about its own approach axis through its TCP, and the fittest feasible turn replaces
+            it (by ``min_gain``) and becomes its lineage's origin: the closing direction decides which
+            faces the pads meet, and on a flat, branched object (the unseen cross block) a sample that
+            closes across an arm slips where the same grasp turned to close tip to tip lifts; the
+            random mutation (5°, drift ≤ ``max_turn_deg``) cannot walk there. Empty: off.
     """
 
     population: int = 64
@@ -114,6 +124,7 @@ class GeneticRefiner:
     mate_distance: float = 0.03
     min_gain: float = 0.02
     depth_steps: tuple[float, ...] = (0.004, 0.008, 0.012)
+    yaw_steps_deg: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.population < 2 or self.generations < 0:
@@ -132,6 +143,8 @@ class GeneticRefiner:
         stats = {"children": 0, "drifted": 0, **{f"failed_{c}": 0 for c in CONSTRAINT_NAMES}, "accepted": 0}
         if n < 2 or self.generations == 0:
             return pos, rot, width, score, stats
+        if self.yaw_steps_deg:
+            self._yaw_search(fitness, constraints, cloud, pos, rot, width, score, stats)
         origin_p, origin_r = pos.copy(), rot.copy()
         if self.depth_steps:
             self._depth_search(fitness, constraints, cloud, pos, rot, width, score, stats)
@@ -195,14 +208,35 @@ class GeneticRefiner:
         the fittest feasible shift replaces it when fitter by ``min_gain`` (in place)."""
         n, steps = len(pos), np.asarray(self.depth_steps, np.float64)
         cp = (pos[None] + steps[:, None, None] * rot[None, :, :, 2]).reshape(-1, 3)
-        cr, cw = np.tile(rot, (len(steps), 1, 1)), np.tile(width, len(steps))
-        f = _children_fitness(fitness, constraints, cloud, cp, cr, cw, np.abs(steps).repeat(n) <= self.max_shift,
-                              stats)
-        f = f.reshape(len(steps), n)
+        cr = np.tile(rot, (len(steps), 1, 1))
+        self._keep_fittest(fitness, constraints, cloud, cp, cr, np.abs(steps).repeat(n) <= self.max_shift,
+                           pos, rot, width, score, stats)
+
+    def _yaw_search(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, pos: np.ndarray,
+                    rot: np.ndarray, width: np.ndarray, score: np.ndarray, stats: dict) -> None:
+        """Each individual tried turned about its own approach axis by every ``yaw_steps_deg``; the
+        fittest feasible turn replaces it when fitter by ``min_gain`` (in place)."""
+        turns = Rotation.from_euler("z", np.asarray(self.yaw_steps_deg, np.float64)[:, None], degrees=True).as_matrix()
+        cr = np.einsum("nij,sjk->snik", rot, turns).reshape(-1, 3, 3)
+        cp = np.tile(pos, (len(turns), 1))
+        self._keep_fittest(fitness, constraints, cloud, cp, cr, np.ones(len(cp), bool), pos, rot, width, score,
+                           stats)
+
+    def _keep_fittest(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, cp: np.ndarray,
+                      cr: np.ndarray, in_bound: np.ndarray, pos: np.ndarray, rot: np.ndarray, width: np.ndarray,
+                      score: np.ndarray, stats: dict) -> None:
+        """A line search's step: ``cp`` / ``cr`` hold S candidates per individual (step-major); the
+        fittest feasible one replaces its individual when fitter by ``min_gain`` (in place)."""
+        n = len(pos)
+        steps = len(cp) // n
+        f = _children_fitness(fitness, constraints, cloud, cp, cr, np.tile(width, steps), in_bound, stats)
+        f = f.reshape(steps, n)
         best = np.argmax(f, axis=0)
         fb = f[best, np.arange(n)]
         win = fb > score + self.min_gain
-        pos[win] = cp.reshape(len(steps), n, 3)[best[win], np.flatnonzero(win)]
+        idx = np.flatnonzero(win)
+        pos[win] = cp.reshape(steps, n, 3)[best[win], idx]
+        rot[win] = cr.reshape(steps, n, 3, 3)[best[win], idx]
         score[win] = fb[win]
         stats["accepted"] += int(win.sum())
 

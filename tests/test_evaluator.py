@@ -103,6 +103,14 @@ def test_tiny_training_loss_falls(tmp_path, small_env):
     assert len(losses) == 40 and all(np.isfinite(losses))
     assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
     assert meta["train_grasps"] == n
+    # the same file is a diffusion training scene (on-generator fine-tuning of the diffusion model)
+    from grasp_models.diffusion.dataset import load_scenes, make_samples
+    from grasp_models.diffusion.train import load_config
+
+    scene = load_scenes(tmp_path)[0]
+    assert scene["camera"].shape == scene["segmentation"].shape and len(scene["object_ids"]) >= 1
+    samples = make_samples([scene], load_config(None), 1, 0)
+    assert len(samples) == 1 and 0 < len(samples[0].labels) <= n
 
 
 def test_shipped_evaluator_prefers_grasps_on_the_object(scene):
@@ -209,6 +217,38 @@ def test_depth_search_moves_a_grasp_down_its_approach_within_the_constraints(sce
     p3, _, _, _, _ = ga.refine(peak_8mm, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(),
                                peak_8mm(pos, rot, w), np.random.default_rng(0))
     np.testing.assert_array_equal(p3, pos)
+
+
+def test_yaw_search_turns_a_grasp_about_its_approach_to_the_fitness_peak(scene):
+    """With a fitness that peaks when the closing axis is turned 45° about the approach, the yaw search
+    (off by default) turns the grasp exactly there, keeps its TCP and approach, and stays feasible."""
+    from scipy.spatial.transform import Rotation
+
+    c = GraspConstraints()
+    assert GeneticRefiner().yaw_steps_deg == ()
+    turn = Rotation.from_euler("z", 45.0, degrees=True).as_matrix()
+    good = _good(scene)
+    turned_ok = c.check(scene["cloud"], scene["grasp_pos"][good], scene["rot"][good] @ turn,
+                        scene["grasp_width"][good]).passed
+    assert turned_ok.any()  # some labelled grasp has room to turn
+    top = good[np.flatnonzero(turned_ok)[0]]
+    p0, r0, w0 = scene["grasp_pos"][top], scene["rot"][top], scene["grasp_width"][top]
+    r45 = r0 @ turn
+
+    def peak_45(_p, r, _w):  # closing-axis alignment with the 45°-turned one (1 at the peak)
+        return np.abs(np.einsum("ij,j->i", r[:, :, 1], r45[:, 1]))
+
+    ga = GeneticRefiner(population=2, generations=1, crossover_rate=0.0, mutation_pos_sigma=0.0,
+                        mutation_rot_sigma_deg=0.0, mutation_width_sigma=0.0, mutation_depth_sigma=0.0,
+                        depth_steps=(), yaw_steps_deg=(-45.0, -22.5, 22.5, 45.0))
+    pos, rot, w = np.stack([p0, p0]), np.stack([r0, r0]), np.array([w0, w0])
+    p2, r2, w2, s2, stats = ga.refine(peak_45, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(),
+                                      peak_45(pos, rot, w), np.random.default_rng(0))
+    assert c.check(scene["cloud"], p2, r2, w2).passed.all()
+    np.testing.assert_allclose(p2, pos, atol=1e-12)
+    np.testing.assert_allclose(r2[:, :, 2], rot[:, :, 2], atol=1e-9)  # same approach
+    np.testing.assert_allclose(s2, 1.0, atol=1e-9)
+    assert stats["accepted"] == 2
 
 
 def test_evaluated_proposer_feasible_deterministic_and_names_true(scene):

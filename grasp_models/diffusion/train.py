@@ -236,7 +236,9 @@ def evaluate(model: DiffusionGraspModel, samples: list[SceneSample], feats: list
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default="data/diffusion")
+    ap.add_argument("--data", nargs="+", default=["data/diffusion"],
+                    help="scene folders (diffusion data_gen or evaluator data_gen files); the validation "
+                         "scenes are the first --val-frac of the first folder")
     ap.add_argument("--out", default="grasp_models/checkpoints/diffusion_v1.pt")
     ap.add_argument("--config", default=None, help="config JSON (default: grasp_models/diffusion/config.json)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=JSON",
@@ -263,9 +265,10 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     cfg = load_config(args.config, **{k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)})
     t0 = time.perf_counter()
-    scenes = load_scenes(args.data)
-    n_val = round(args.val_frac * len(scenes))
-    val_scenes, train_scenes = scenes[:n_val], scenes[n_val:]
+    first = load_scenes(args.data[0])
+    n_val = round(args.val_frac * len(first))
+    val_scenes = first[:n_val]
+    train_scenes = first[n_val:] + [s for folder in args.data[1:] for s in load_scenes(folder)]
     samples = make_samples(train_scenes, cfg, args.per_scene, args.seed)
     val = make_samples(val_scenes, cfg, 1, args.seed + 10_000) if val_scenes else None
     prep_s = time.perf_counter() - t0
@@ -295,11 +298,11 @@ def main(argv: list[str] | None = None) -> None:
                                args.max_minutes, val, encoder_state=encoder_state,
                                max_minutes_mae=args.max_minutes_mae, after_stage1=after_stage1,
                                init_state=init_state, lr=args.lr)
-        data_summary = Path(args.data) / "summary.json"
+        data_summary = Path(args.data[0]) / "summary.json"
         summary.update(train_scenes=len(train_scenes), val_scenes=len(val_scenes), prep_time_s=round(prep_s, 1),
                        total_time_s=round(time.perf_counter() - t0, 1), threads=args.threads, seed=args.seed,
                        parameters=sum(p.numel() for p in model.parameters()),
-                       encoder_from=args.encoder_from, init_from=args.init_from, lr=args.lr,
+                       encoder_from=args.encoder_from, init_from=args.init_from, lr=args.lr, data_folders=args.data,
                        data=json.loads(data_summary.read_text()) if data_summary.exists() else None)
         log({"stage": "summary", **summary})
     digest = save_checkpoint(out, model, summary)

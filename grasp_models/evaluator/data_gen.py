@@ -21,8 +21,10 @@ Each is executed by the grasp primitive from the same restored state (``label_gr
 an object lifted and held. One ``scene_XXXXXX.npz`` per scene:
 
 ``cloud`` (N, 3) f32 — the above-table cloud voxelised as the constraints and the evaluator see it;
-``points`` (≤ 8192, 3) f32, ``rgb`` u8, ``segmentation`` i16 — a random subset of the raw cloud (the
-diffusion model's input, to re-score the same grasps with its quality head); ``grasp_pos`` (G, 3),
+``points`` (≤ 8192, 3) f32, ``rgb`` u8, ``segmentation`` i16, ``camera`` i8 — a random subset of the raw
+cloud (the diffusion model's input, to re-score the same grasps with its quality head, and to train
+the diffusion model on its own labelled samples: the files are also diffusion training scenes);
+``object_ids`` (O,) str the catalogue id of each scene index; ``grasp_pos`` (G, 3),
 ``grasp_quat_wxyz`` (G, 4), ``grasp_width`` (G,), ``grasp_source`` (G,), ``base_score`` (G,) the
 proposer's own score (NaN for perturbed / random), ``lifted`` (G,), ``failure`` (G,) (codes of
 ``FAILURE_CODES``), ``seed``, ``gen_time_s``. Seeds: training 50000+, validation 90000+ (neither
@@ -74,7 +76,7 @@ def generate_scene(env, diffusion, antipodal, constraints, seed: int, num_diffus
     source 5 (needed when ``num_refined`` > 0)."""
     base = env.unwrapped
     rng = np.random.default_rng(seed)
-    (pts, rgb, seg, _), state = prepare_scene(env, seed, rng)
+    (pts, rgb, seg, cam), state = prepare_scene(env, seed, rng)
     cloud = constraints.cloud(pts)
     dif = _draw(diffusion.propose(pts, segmentation=seg, rng=rng, colors=rgb), num_diffusion, rng)
     ant = _draw(antipodal.propose(pts, segmentation=seg, rng=rng), num_antipodal, rng)
@@ -102,7 +104,8 @@ def generate_scene(env, diffusion, antipodal, constraints, seed: int, num_diffus
     keep = np.sort(rng.choice(len(pts), size=min(STORED_POINTS, len(pts)), replace=False))
     return {
         "cloud": cloud, "points": pts[keep].astype(np.float32), "rgb": rgb[keep].astype(np.uint8),
-        "segmentation": seg[keep].astype(np.int16),
+        "segmentation": seg[keep].astype(np.int16), "camera": cam[keep].astype(np.int8),
+        "object_ids": np.array([spec.id for spec in base.specs]),
         "grasp_pos": grasps.positions.astype(np.float32), "grasp_quat_wxyz": grasps.quats_wxyz.astype(np.float32),
         "grasp_width": grasps.widths.astype(np.float32), "grasp_source": source,
         "base_score": base_score.astype(np.float32), "lifted": lifted, "failure": code, "seed": np.int64(seed),
