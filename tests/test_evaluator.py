@@ -103,6 +103,12 @@ def test_tiny_training_loss_falls(tmp_path, small_env):
     assert len(losses) == 40 and all(np.isfinite(losses))
     assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
     assert meta["train_grasps"] == n
+    # fine-tuning starts from the given checkpoint's weights (lr 0: nothing moves)
+    tuned, meta = train(tmp_path, [], epochs=1, batch=8, lr=0.0, threads=1, progress=False,
+                        init_from=DEFAULT_CHECKPOINT)
+    shipped = load_evaluator(DEFAULT_CHECKPOINT)[0].state_dict()
+    assert meta["init_from"] == str(DEFAULT_CHECKPOINT)
+    assert all(torch.equal(v, shipped[k]) for k, v in tuned.state_dict().items())
     # the same file is a diffusion training scene (on-generator fine-tuning of the diffusion model)
     from grasp_models.diffusion.dataset import load_scenes, make_samples
     from grasp_models.diffusion.train import load_config

@@ -126,14 +126,16 @@ def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
 
     split = kw.pop("split")
     ref_ckpt = kw.pop("refined_from")
+    model = kw.pop("diffusion_checkpoint")
     env = gym.make("graspenvs/ClutterPick-v0", split=split, num_objects=OBJECTS_PER_SCENE["pick", split])
-    diffusion = DiffusionProposer(num_grasps=DIFFUSION_K)
+    diffusion = DiffusionProposer(num_grasps=DIFFUSION_K, **({"checkpoint": model} if model else {}))
     antipodal = AntipodalProposer(num_grasps=64)
     constraints = GraspConstraints()
     if ref_ckpt:
         from grasp_models.registry import make_proposer
 
-        kw["refined"] = make_proposer("diffusion", num_grasps=64, evaluator=ref_ckpt)
+        kw["refined"] = make_proposer("diffusion", num_grasps=64, evaluator=ref_ckpt,
+                                      base={"checkpoint": model} if model else None)
     stats = write_scenes(out, seeds, wid, lambda s: generate_scene(env, diffusion, antipodal, constraints, s, **kw))
     env.close()
     return stats
@@ -151,13 +153,15 @@ def main(argv: list[str] | None = None) -> None:
         ap.add_argument(f"--num-{name}", type=int, default=default)
     ap.add_argument("--refined-from", default=None, metavar="CHECKPOINT",
                     help="evaluator of the composed diffusion proposer whose outputs are source 5")
+    ap.add_argument("--diffusion-checkpoint", default=None, metavar="CHECKPOINT",
+                    help="diffusion model of sources 0 and 5 (default: the shipped one)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = [args.seed + i for i in range(args.scenes)]
     if args.num_refined and not args.refined_from:
         ap.error("--num-refined needs --refined-from CHECKPOINT")
-    kw = {"split": args.split, "refined_from": args.refined_from,
+    kw = {"split": args.split, "refined_from": args.refined_from, "diffusion_checkpoint": args.diffusion_checkpoint,
           **{f"num_{n}": getattr(args, f"num_{n}") for n in SOURCES}}
     chunks = [(w, seeds[w:: args.workers], str(out), dict(kw)) for w in range(args.workers)]
     t0 = time.perf_counter()

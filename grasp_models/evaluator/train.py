@@ -108,8 +108,12 @@ def validate(model: GraspEvaluator, scenes: list[dict], seed: int = 0) -> dict[s
 
 def train(data: str | Path | list[str | Path], val: list[str | Path], epochs: int = 30, batch: int = 256, lr: float = 1e-3,
           weight_decay: float = 1e-4, seed: int = 0, threads: int = 2, config: dict | None = None,
-          log: Path | None = None, progress: bool = True) -> tuple[GraspEvaluator, dict[str, Any]]:
-    """Train from the scene files of ``data`` (one folder or several); returns (model in eval mode, meta)."""
+          log: Path | None = None, progress: bool = True,
+          init_from: str | Path | None = None) -> tuple[GraspEvaluator, dict[str, Any]]:
+    """Train from the scene files of ``data`` (one folder or several); returns (model in eval mode, meta).
+
+    ``init_from`` (a checkpoint) starts from its weights and configuration instead of a fresh network
+    (fine-tuning on-generator data of a new generator; ``config`` is then ignored)."""
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -117,7 +121,12 @@ def train(data: str | Path | list[str | Path], val: list[str | Path], epochs: in
     folders = [data] if isinstance(data, (str, Path)) else list(data)
     scenes = [s for f in folders for s in load_scenes(f)]
     vals = {Path(v).name: load_scenes(v) for v in val}
-    model = GraspEvaluator(config)
+    if init_from is not None:
+        from grasp_models.evaluator.checkpoint import load_evaluator
+
+        model = load_evaluator(init_from)[0]
+    else:
+        model = GraspEvaluator(config)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs)
     n_grasps = sum(len(s["lifted"]) for s in scenes)
@@ -151,7 +160,8 @@ def train(data: str | Path | list[str | Path], val: list[str | Path], epochs: in
             "epochs": epochs, "batch": batch, "lr": lr, "seed": seed, "threads": threads,
             "train_time_s": round(time.perf_counter() - t0, 1), "final_loss": history[-1]["loss"],
             "parameters": sum(p.numel() for p in model.parameters()),
-            "val": {k: validate(model, s) for k, s in vals.items()}, "data": [str(f) for f in folders]}
+            "val": {k: validate(model, s) for k, s in vals.items()}, "data": [str(f) for f in folders],
+            "init_from": None if init_from is None else str(init_from)}
     return model, meta
 
 
@@ -166,6 +176,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=JSON", help="model config overrides, e.g. normals=false")
+    ap.add_argument("--init-from", default=None, metavar="CHECKPOINT", help="fine-tune this evaluator (--set ignored)")
     args = ap.parse_args(argv)
     config = {k: json.loads(v) for k, v in (x.split("=", 1) for x in args.set)}
     out = Path(args.out)
@@ -173,7 +184,7 @@ def main(argv: list[str] | None = None) -> None:
     log.parent.mkdir(parents=True, exist_ok=True)
     log.write_text("")
     model, meta = train(args.data, args.val, args.epochs, args.batch, args.lr, seed=args.seed,
-                        threads=args.threads, config=config, log=log)
+                        threads=args.threads, config=config, log=log, init_from=args.init_from)
     digest = save_evaluator(out, model, meta)
     print(json.dumps(meta["val"], indent=1))
     print(f"wrote {out} (sha256 {digest[:12]}…, {meta['parameters']} parameters, {meta['train_time_s']} s)")
