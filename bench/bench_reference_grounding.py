@@ -1,0 +1,85 @@
+"""How the place references of the benchmark cases are grounded: colour match and shape score per object.
+
+For each place case of a split (first observation of the place phase, seed ``--seed``), prints the
+objects of the scene nearest the reference's colour (median and 10th-percentile CIE76 ΔE of their
+points' estimated albedo to the instruction's XKCD colour, see
+:mod:`grasp_models.language.grounding`) and, for the colour blobs that the zero-shot shape grounding
+finds (:mod:`grasp_models.language.shape_grounding`), their shape score against the reference's noun
+and the shape classifier's three likeliest seen categories. Labels come from the simulator's
+segmentation (privileged; for reading only — the policy never sees them). This is the diagnostic
+behind docs/results.md, "What blocks place unseen ≥ 60 %".
+
+Run: ``.venv/bin/python bench/bench_reference_grounding.py --split unseen [--cases place_unseen_01 …]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--split", default="unseen", choices=["seen", "unseen"])
+    ap.add_argument("--cases", nargs="*", default=None, help="case ids (default: all place cases of the split)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--show", type=int, default=5, help="objects nearest in colour to print per case")
+    args = ap.parse_args()
+
+    import gymnasium as gym
+
+    import graspenvs  # noqa: F401
+    from eval.captions import object_labels
+    from grasp_models.language import shape_grounding as sg
+    from grasp_models.language.grounding import colour_distance, parse_place_clause
+    from graspenvs.cases import ENV_IDS, load_cases
+    from graspenvs.proposals import object_point_indices
+
+    cases = load_cases("place", args.split)
+    if args.cases:
+        known = {c.case_id for c in cases}
+        unknown = sorted(set(args.cases) - known)
+        if unknown:
+            raise SystemExit(f"unknown case ids {unknown}; known: {sorted(known)}")
+        cases = [c for c in cases if c.case_id in set(args.cases)]
+    env = gym.make(ENV_IDS["place"])
+    clf = sg.shipped_classifier()
+    for case in cases:
+        obs, info = env.reset(seed=args.seed, options={"scene": case.to_dict()})
+        labels = object_labels(env, info)
+        text = info["instruction"]
+        reference = parse_place_clause(text)[2]
+        keep = object_point_indices(obs)
+        seg = obs["segmentation"][keep]
+        rgb = obs["rgb"][keep].astype(np.float64)
+        rgb = rgb / 255.0 if rgb.max() > 1.5 else rgb
+        print(f"== {case.case_id}: {text!r} (reference {reference!r})")
+        de = colour_distance(rgb, text)
+        if de is None:
+            print("   no colour word")
+            continue
+        rows = sorted((float(np.median(de[seg == s])), float(np.percentile(de[seg == s], 10)),
+                       labels[s] if s >= 0 else "(table / robot)", int((seg == s).sum())) for s in np.unique(seg))
+        for med, p10, lab, n in rows[: args.show]:
+            print(f"   colour  {lab:24s} {n:5d} points  ΔE median {med:5.1f}  p10 {p10:5.1f}")
+        xyz = np.asarray(obs["points"][keep], np.float64)
+        match = sg._relative_colour_match(obs["rgb"][keep], text)
+        tcp = np.asarray(obs["tcp_pose"][:3], np.float64)
+        blobs = [o for o in sg.colour_objects(xyz, match)
+                 if np.linalg.norm(xyz[o] - tcp, axis=1).min() > sg.HELD_RADIUS and xyz[o, 2].min() <= sg.MAX_OBJECT_BOTTOM]
+        if not blobs:
+            print("   shape   no colour blob")
+            continue
+        desc = np.stack([sg.shape_descriptor(xyz[o]) for o in blobs])
+        for o, score, p in zip(blobs, sg.shape_scores(reference, desc), clf.predict_proba(desc), strict=True):
+            owner = collections.Counter(seg[o].tolist()).most_common(1)[0][0]
+            top = [(clf.categories[i], round(float(p[i]), 2)) for i in np.argsort(-p)[:3]]
+            print(f"   shape   {labels[owner] if owner >= 0 else '?':24s} {len(o):5d} thinned  score {score:+.3f}"
+                  f"  (floor {sg.SHAPE_MIN_SCORE})  seen categories {top}")
+    env.close()
+
+
+if __name__ == "__main__":
+    main()
