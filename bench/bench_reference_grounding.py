@@ -9,7 +9,12 @@ and the shape classifier's three likeliest seen categories. Labels come from the
 segmentation (privileged; for reading only — the policy never sees them). This is the diagnostic
 behind docs/results.md, "What blocks place unseen ≥ 60 %".
 
-Run: ``.venv/bin/python bench/bench_reference_grounding.py --split unseen [--cases place_unseen_01 …]``
+With ``--text`` it also prints what the MiniLM encoder relates the split's words to: each relation
+word's cosine to every seen relation inside the place templates (averaged over 20 seen references),
+and each object category's centred cosine to :data:`ATTRIBUTE_PHRASES` (geometric attribute phrases
+of neither split, for attribute-based zero-shot).
+
+Run: ``.venv/bin/python bench/bench_reference_grounding.py --split unseen [--cases place_unseen_01 …] [--text]``
 """
 
 from __future__ import annotations
@@ -19,6 +24,39 @@ import collections
 
 import numpy as np
 
+ATTRIBUTE_PHRASES = ("pointed", "narrow at the top", "hollow with a hole in the middle", "flat", "tall", "round",
+                     "long and thin", "with sharp corners", "with arms sticking out", "a box shape", "cube-shaped")
+
+
+def text_report(split: str) -> None:
+    """The encoder's view of the split's relation words and categories (module doc)."""
+    from grasp_models.language.grounding import seen_vocabulary
+    from grasp_models.language.shape_grounding import NOUN_CONTEXT
+    from grasp_models.language.text_embedding import encode_texts
+    from graspenvs.language import PLACE_TEMPLATES
+    from graspenvs.objects import load_catalogue
+    from graspenvs.relations import RELATIONS
+
+    vocab = seen_vocabulary()
+    seen_rel, refs = vocab["relations"], vocab["labels"][:20]
+    for rel in RELATIONS[split]:
+        sim = np.zeros(len(seen_rel))
+        for fmt in PLACE_TEMPLATES.values():
+            seen = encode_texts([fmt.format(relation=r, reference=x) for r in seen_rel for x in refs])
+            query = encode_texts([fmt.format(relation=rel, reference=x) for x in refs])
+            sim += np.einsum("rxd,xd->r", seen.reshape(len(seen_rel), len(refs), -1), query) / len(refs)
+        sim /= len(PLACE_TEMPLATES)
+        print(f"   relation {rel!r:18s} " + "  ".join(f"{r} {v:.3f}" for r, v in zip(seen_rel, sim, strict=True)))
+    cats = sorted({o.category for o in load_catalogue() if o.split == split})
+    a = encode_texts([NOUN_CONTEXT.format(x) for x in ATTRIBUTE_PHRASES])
+    c = encode_texts([NOUN_CONTEXT.format(x) for x in cats])
+    sim = c @ a.T
+    sim -= sim.mean(axis=0, keepdims=True)
+    for cat, row in zip(cats, sim, strict=True):
+        best = np.argsort(-row)[:3]
+        print(f"   category {cat!r:16s} max |centred cosine| to attribute phrases {np.abs(row).max():.2f}; nearest "
+              + ", ".join(f"{ATTRIBUTE_PHRASES[i]!r} {row[i]:+.2f}" for i in best))
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -26,7 +64,11 @@ def main() -> None:
     ap.add_argument("--cases", nargs="*", default=None, help="case ids (default: all place cases of the split)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--show", type=int, default=5, help="objects nearest in colour to print per case")
+    ap.add_argument("--text", action="store_true", help="also print the encoder's view of the split's words")
     args = ap.parse_args()
+    if args.text:
+        print(f"== words of the {args.split} split")
+        text_report(args.split)
 
     import gymnasium as gym
 
