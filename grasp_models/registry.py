@@ -118,7 +118,9 @@ def make_proposer(name: str, **kwargs: Any):
 
     ``diffusion-raw`` loads the shipped checkpoint ``grasp_models/checkpoints/diffusion_v1.pt`` unless
     ``checkpoint=`` names another file. The composed ``diffusion`` / ``antipodal+eval`` take
-    ``num_grasps``, ``candidates`` (raw samples asked of the base), ``evaluator`` (checkpoint path,
+    ``num_grasps``, ``candidates`` (raw samples asked of the base; the diffusion base returns at most
+    ~120 per call at its own NMS spacing — 116 on a 15-object scene for 128, 192 or 384 asked — so more
+    needs ``base={"num_anchors": …, "nms_distance": …}``), ``evaluator`` (checkpoint path,
     ``"default"`` = ``grasp_models/checkpoints/evaluator_v2.pt``, or None to keep the base ranking),
     ``refine`` (False: no genetic refinement), ``refiner`` / ``constraints`` / ``base`` (dicts of
     :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments), ``resample_below``
