@@ -77,7 +77,6 @@ def main() -> None:
     from grasp_models.language import shape_grounding as sg
     from grasp_models.language.grounding import colour_distance, parse_place_clause
     from graspenvs.cases import ENV_IDS, load_cases
-    from graspenvs.proposals import object_point_indices
 
     cases = load_cases("place", args.split)
     if args.cases:
@@ -93,12 +92,10 @@ def main() -> None:
         labels = object_labels(env, info)
         text = info["instruction"]
         reference = parse_place_clause(text)[2]
-        keep = object_point_indices(obs)
+        keep, xyz, blobs = sg.reference_objects(text, obs)
         seg = obs["segmentation"][keep]
-        rgb = obs["rgb"][keep].astype(np.float64)
-        rgb = rgb / 255.0 if rgb.max() > 1.5 else rgb
         print(f"== {case.case_id}: {text!r} (reference {reference!r})")
-        de = colour_distance(rgb, text)
+        de = colour_distance(obs["rgb"][keep] / 255.0, text)  # the observation's colours are uint8
         if de is None:
             print("   no colour word")
             continue
@@ -106,11 +103,6 @@ def main() -> None:
                        labels[s] if s >= 0 else "(table / robot)", int((seg == s).sum())) for s in np.unique(seg))
         for med, p10, lab, n in rows[: args.show]:
             print(f"   colour  {lab:24s} {n:5d} points  ΔE median {med:5.1f}  p10 {p10:5.1f}")
-        xyz = np.asarray(obs["points"][keep], np.float64)
-        match = sg._relative_colour_match(obs["rgb"][keep], text)
-        tcp = np.asarray(obs["tcp_pose"][:3], np.float64)
-        blobs = [o for o in sg.colour_objects(xyz, match)
-                 if np.linalg.norm(xyz[o] - tcp, axis=1).min() > sg.HELD_RADIUS and xyz[o, 2].min() <= sg.MAX_OBJECT_BOTTOM]
         if not blobs:
             print("   shape   no colour blob")
             continue

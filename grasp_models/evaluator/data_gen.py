@@ -126,16 +126,16 @@ def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
 
     split = kw.pop("split")
     ref_ckpt = kw.pop("refined_from")
-    model = kw.pop("diffusion_checkpoint")
+    diffusion_ckpt = kw.pop("diffusion_checkpoint")
     env = gym.make("graspenvs/ClutterPick-v0", split=split, num_objects=OBJECTS_PER_SCENE["pick", split])
-    diffusion = DiffusionProposer(num_grasps=DIFFUSION_K, **({"checkpoint": model} if model else {}))
+    diffusion = DiffusionProposer(num_grasps=DIFFUSION_K, **({"checkpoint": diffusion_ckpt} if diffusion_ckpt else {}))
     antipodal = AntipodalProposer(num_grasps=64)
     constraints = GraspConstraints()
     if ref_ckpt:
         from grasp_models.registry import make_proposer
 
         kw["refined"] = make_proposer("diffusion", num_grasps=64, evaluator=ref_ckpt,
-                                      base={"checkpoint": model} if model else None)
+                                      base={"checkpoint": diffusion_ckpt} if diffusion_ckpt else None)
     stats = write_scenes(out, seeds, wid, lambda s: generate_scene(env, diffusion, antipodal, constraints, s, **kw))
     env.close()
     return stats

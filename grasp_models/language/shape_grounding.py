@@ -250,6 +250,20 @@ def colour_objects(xyz: np.ndarray, match: np.ndarray) -> list[np.ndarray]:
     return [o for o in out if len(o) >= MIN_OBJECT_POINTS]
 
 
+def reference_objects(text: str, obs: dict) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The candidate references of ``text``'s colour in the env observation ``obs`` (module doc, step 4):
+    ``(keep, xyz, objects)`` — the indices of the cloud's object points, their positions (m, world) and
+    one index array into ``xyz`` per colour blob, without the held object (near the TCP) and the robot
+    (blobs starting above :data:`MAX_OBJECT_BOTTOM`)."""
+    keep = object_point_indices(obs)
+    xyz = np.asarray(obs["points"][keep], np.float64)
+    match = _relative_colour_match(obs["rgb"][keep], text)
+    tcp = np.asarray(obs["tcp_pose"][:3], np.float64)
+    objects = [o for o in colour_objects(xyz, match)
+               if np.linalg.norm(xyz[o] - tcp, axis=1).min() > HELD_RADIUS and xyz[o, 2].min() <= MAX_OBJECT_BOTTOM]
+    return keep, xyz, objects
+
+
 def grounded_observation(text: str, obs: dict, points: np.ndarray, point_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`~grasp_models.language.grounding.grounded_text` for a policy that also has the env's full
     camera cloud ``obs``: the colour match of an unseen, coloured place reference is kept on the object
@@ -271,12 +285,7 @@ def disambiguate_reference(text: str, obs: dict, points: np.ndarray, point_mask:
     reference = place[2]
     if seen_projection().known_reference(reference):
         return colour
-    keep = object_point_indices(obs)
-    xyz = np.asarray(obs["points"][keep], np.float64)
-    match = _relative_colour_match(obs["rgb"][keep], text)
-    tcp = np.asarray(obs["tcp_pose"][:3], np.float64)
-    objects = [o for o in colour_objects(xyz, match)
-               if np.linalg.norm(xyz[o] - tcp, axis=1).min() > HELD_RADIUS and xyz[o, 2].min() <= MAX_OBJECT_BOTTOM]
+    _, xyz, objects = reference_objects(text, obs)
     if len(objects) < 2:
         return colour
     scores = shape_scores(reference, np.stack([shape_descriptor(xyz[o]) for o in objects]))
