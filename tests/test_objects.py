@@ -324,3 +324,81 @@ def test_ycb_object_set_runs_a_pick_episode(tmp_path, monkeypatch):
         assert info["lifted_object"] == 0 and info["success"] and reward == 1.0 and terminated
     finally:
         env.close()
+
+
+# ----------------------------------------------------------------------------- randomised training set
+
+
+@pytest.fixture(scope="module")
+def rand_cat():
+    return load_catalogue("randomised")
+
+
+def test_randomised_set_is_deterministic_and_complete(rand_cat):
+    from graspenvs.objects.randomised import FAMILY_WEIGHTS, RANDOMISED_COUNT, randomised_catalogue
+
+    assert len(rand_cat) == RANDOMISED_COUNT and rand_cat.object_set == "randomised"
+    assert rand_cat.split("seen") == rand_cat.objects and rand_cat.split("unseen") == ()
+    assert {o.category for o in rand_cat} == set(FAMILY_WEIGHTS)
+    again = randomised_catalogue.__wrapped__(RANDOMISED_COUNT, 0)  # built afresh, not the cached one
+    assert [o.geometry for o in again] == [o.geometry for o in rand_cat]
+    other = randomised_catalogue.__wrapped__(20, 1)
+    assert [o.geometry for o in other] != [o.geometry for o in rand_cat][:20]
+    # no object of the catalogue's unseen-only kinds
+    kinds = json.dumps([o.geometry for o in rand_cat])
+    for k in ("torus", "star", "pyramid", "wedge"):
+        assert f'"kind": "{k}"' not in kinds
+
+
+def test_randomised_objects_are_sane(rand_cat):
+    for o in rand_cat:
+        parts = build_parts(o.geometry)
+        assert all(p.is_convex and p.is_watertight and p.volume > 0 for p in parts), o.id
+        size = np.asarray(o.size)
+        np.testing.assert_allclose(size, extents(parts), atol=1e-9)
+        assert 0.015 <= size.min() and size.max() <= 0.15, (o.id, size)
+        assert 0.015 <= o.mass <= 0.5 and 0.5 <= o.friction <= 1.0, o.id
+        if o.category != "bars":
+            assert size[:2].min() <= PANDA_MAX_WIDTH, (o.id, size)
+
+
+def test_randomised_bars_are_connected(rand_cat):
+    """Every later bar passes through the first: points along its axis at mid-height enter bar 0."""
+    from scipy.spatial import Delaunay
+
+    bars = [o for o in rand_cat if o.category == "bars"]
+    assert len(bars) > 20
+    for o in bars:
+        parts = [np.asarray(p["points"]) for p in o.geometry["parts"]]
+        first = Delaunay(parts[0])
+        for p in parts[1:]:
+            ends = [(p[0] + p[3]) / 2, (p[4] + p[7]) / 2]  # mid-height centres of the two end faces
+            axis = ends[0] + np.linspace(0.0, 1.0, 400)[:, None] * (ends[1] - ends[0])
+            assert (first.find_simplex(axis) >= 0).any(), o.id
+
+
+def test_randomised_bar_lifts_in_physics():
+    """A randomised bars object alone on the table: one of the analytic sampler's (up to) three best grasps lifts
+    it (the meshes, mass and friction load into SAPIEN like the catalogue's)."""
+    import gymnasium as gym
+
+    from grasp_models.antipodal import AntipodalProposer
+    from graspenvs.scene import ClutterScene
+
+    spec = next(o for o in load_catalogue("randomised") if o.category == "bars")
+    env = gym.make("graspenvs/ClutterPick-v0", object_set="randomised", num_objects=3)
+    try:
+        scene = ClutterScene(object_ids=[spec.id], poses=[[0.05, 0.0, spec.size[2] / 2 + 1e-3, 1, 0, 0, 0]],
+                             instruction="pick it", target_indices=[0], object_set="randomised")
+        obs, _ = env.reset(seed=0, options={"scene": scene})
+        v = obs["valid"] > 0
+        grasps = AntipodalProposer(seed=0).propose(obs["points"][v], segmentation=obs["segmentation"][v])
+        assert len(grasps) >= 1
+        lifted = []
+        for i in range(min(3, len(grasps))):
+            env.reset(seed=0, options={"scene": scene})
+            _, _, _, _, info = env.step(grasps.action(i))
+            lifted.append(info["lifted_object"])
+        assert 0 in lifted, (spec.id, lifted)
+    finally:
+        env.close()

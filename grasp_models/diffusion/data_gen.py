@@ -1,6 +1,7 @@
 """Physics-labelled grasp data: seen-object clutter scenes, candidate grasps, lift-and-hold labels.
 
-For each scene (seed ``seed + i``): a ClutterPick env (seen split) drops and settles a pile, a random
+For each scene (seed ``seed + i``): a ClutterPick env (seen split; ``--object-set randomised`` for the
+procedurally randomised training shapes) drops and settles a pile, a random
 number of objects (0 … ``max_removed``) is taken out so clutter density varies as it does during an
 episode, the env's own cameras give the fused cloud (rgb, segmentation, camera index per point), and
 candidate grasps are drawn from
@@ -22,6 +23,7 @@ One ``scene_XXXXX.npz`` per scene (arrays documented in :func:`generate_scene`) 
 Run::
 
     python -m grasp_models.diffusion.data_gen --out data/diffusion --scenes 300 --workers 2 --seed 0
+    python -m grasp_models.diffusion.data_gen --out data/randomised --scenes 200 --seed 70000 --object-set randomised
 """
 
 from __future__ import annotations
@@ -246,7 +248,8 @@ def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
     import graspenvs  # noqa: F401
     from grasp_models.antipodal import AntipodalProposer
 
-    env = gym.make("graspenvs/ClutterPick-v0", split="seen", num_objects=kw["num_objects"])
+    env = gym.make("graspenvs/ClutterPick-v0", split="seen", num_objects=kw["num_objects"],
+                   object_set=kw["object_set"])
     proposer = AntipodalProposer(num_grasps=64)
     stats = write_scenes(out, seeds, wid, lambda s: generate_scene(
         env, proposer, s, kw["num_antipodal"], kw["num_perturbed"], kw["num_random"]))
@@ -261,6 +264,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0, help="scene i uses env seed SEED + i")
     ap.add_argument("--workers", type=int, default=2, help="processes (one simulator each)")
     ap.add_argument("--num-objects", type=int, default=15)
+    ap.add_argument("--object-set", default="procedural",
+                    help="objects of the piles: 'procedural' (the catalogue's seen split) or 'randomised' (200 "
+                         "procedurally randomised training shapes, graspenvs.objects.randomised)")
     ap.add_argument("--num-antipodal", type=int, default=32)
     ap.add_argument("--num-perturbed", type=int, default=24)
     ap.add_argument("--num-random", type=int, default=16)
@@ -270,7 +276,7 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = [args.seed + i for i in range(args.scenes)]
-    kw = {"num_objects": args.num_objects, "num_antipodal": args.num_antipodal,
+    kw = {"num_objects": args.num_objects, "object_set": args.object_set, "num_antipodal": args.num_antipodal,
           "num_perturbed": args.num_perturbed, "num_random": args.num_random}
     chunks = [(w, seeds[w:: args.workers], str(out), kw) for w in range(args.workers)]
     t0 = time.perf_counter()

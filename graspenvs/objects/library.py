@@ -30,7 +30,7 @@ import numpy as np
 from graspenvs.objects import shapes
 
 CATALOGUE_FILE = Path(__file__).with_name("catalogue.json")
-OBJECT_SETS = ("procedural", "ycb")
+OBJECT_SETS = ("procedural", "ycb", "randomised")
 SPLITS = ("seen", "unseen")
 # bump when shapes.py changes the meshes it makes for an unchanged geometry dict
 GENERATOR_VERSION = "1"
@@ -158,7 +158,9 @@ def load_catalogue(object_set: str = "procedural") -> Catalogue:
 
     Args:
         object_set: ``"procedural"`` (the shipped catalogue.json, always available offline) or
-            ``"ycb"`` (ManiSkill's local YCB assets; nothing is downloaded).
+            ``"ycb"`` (ManiSkill's local YCB assets; nothing is downloaded), or ``"randomised"``
+            (200 procedurally randomised training shapes, all in split ``"seen"``; never a benchmark
+            split — :mod:`graspenvs.objects.randomised`).
 
     Raises:
         ValueError: unknown ``object_set``.
@@ -168,6 +170,10 @@ def load_catalogue(object_set: str = "procedural") -> Catalogue:
         return _load_procedural(CATALOGUE_FILE)
     if object_set == "ycb":
         return _load_ycb(ycb_asset_dir())
+    if object_set == "randomised":
+        from graspenvs.objects.randomised import randomised_catalogue
+
+        return randomised_catalogue()
     raise ValueError(f"unknown object set {object_set!r}; valid sets: {', '.join(map(repr, OBJECT_SETS))}")
 
 

@@ -36,6 +36,8 @@ cyclic permutation of coordinates, applied before the translation):
 * ``pyramid``: square base ``base`` (side), ``height``.
 * ``wedge``: right-triangle profile in xz (``length`` along x, ``height`` at x = -length/2 falling
   to zero at +length/2), extruded ``width`` along y.
+* ``hull``: the convex hull of ``points`` = [[x, y, z], ...] (at least 4, not coplanar) — e.g. a bar
+  turned about z, or a random blob (:mod:`graspenvs.objects.randomised`).
 * ``compound``: ``parts`` = [geometry dict, ...] (recursive).
 """
 
@@ -264,6 +266,14 @@ def _wedge(g: Geometry) -> list[np.ndarray]:
     L, H, W = float(g["length"]) / 2.0, float(g["height"]), float(g["width"]) / 2.0
     tri = [(-L, 0.0), (L, 0.0), (-L, H)]
     return [np.asarray([[x, y, z] for x, z in tri for y in (-W, W)], dtype=float)]
+
+
+@_builder("hull")
+def _hull(g: Geometry) -> list[np.ndarray]:
+    pts = np.asarray(g["points"], dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 4:
+        raise ValueError(f"hull needs >= 4 points of 3 coordinates, got shape {pts.shape}")
+    return [pts]
 
 
 @_builder("compound")
