@@ -79,6 +79,10 @@ def _evaluated(base_name: str):
         from grasp_models.refined import EvaluatedProposer, GeneticRefiner
 
         b = PROPOSERS[base_name](num_grasps=max(int(candidates), int(num_grasps)), seed=seed, **(base or {}))
+        if isinstance(evaluator, str) and evaluator == "default" and base_name == "diffusion-raw":
+            from grasp_models.evaluator.checkpoint import DIFFUSION_V2_EVALUATOR
+
+            evaluator = DIFFUSION_V2_EVALUATOR  # the generator's own (on-generator) evaluator
         return EvaluatedProposer(b, evaluator, GraspConstraints(**(constraints or {})),
                                  GeneticRefiner(**(refiner or {})) if refine else None, num_grasps=num_grasps,
                                  resample_below=resample_below, min_score=min_score, seed=seed, threads=threads, **nms)
@@ -116,12 +120,13 @@ def make_proposer(name: str, **kwargs: Any):
     A plug-in (import path or entry point) is called with ``kwargs`` and must return an object with
     ``propose`` (:class:`~graspenvs.proposals.GraspProposer`), else ``TypeError``.
 
-    ``diffusion-raw`` loads the shipped checkpoint ``grasp_models/checkpoints/diffusion_v1.pt`` unless
+    ``diffusion-raw`` loads the shipped checkpoint ``grasp_models/checkpoints/diffusion_v2.pt`` unless
     ``checkpoint=`` names another file. The composed ``diffusion`` / ``antipodal+eval`` take
     ``num_grasps``, ``candidates`` (raw samples asked of the base; the diffusion base returns at most
     ~120 per call at its own NMS spacing — 116 on a 15-object scene for 128, 192 or 384 asked — so more
     needs ``base={"num_anchors": …, "nms_distance": …}``), ``evaluator`` (checkpoint path,
-    ``"default"`` = ``grasp_models/checkpoints/evaluator_v2.pt``, or None to keep the base ranking),
+    ``"default"`` = ``grasp_models/checkpoints/evaluator_v4.pt`` for ``diffusion`` (its generator's own) and
+    ``evaluator_v2.pt`` for the other compositions, or None to keep the base ranking),
     ``refine`` (False: no genetic refinement), ``refiner`` / ``constraints`` / ``base`` (dicts of
     :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments), ``resample_below``
     (None: no second sampling round), ``min_score`` (None: no floor), ``seed``, ``threads``; other

@@ -81,6 +81,43 @@ def test_crops_are_in_the_grasp_frame(scene):
     np.testing.assert_allclose(g[:, 0], scene["grasp_width"][i] / 0.08, rtol=1e-6)
 
 
+def test_contact_crop_and_features_see_which_faces_the_pads_meet():
+    """On a 4 cm cube's surface cloud, a top-down grasp closing across two faces has contact layers square
+    to the pads (alignment ≈ 1) and the same grasp turned 45° (closing corner to corner) does not; with
+    ``contact=True`` the between-pad points fill the first crop slots."""
+    from grasp_models.evaluator.features import CONTACT_FEATURES, cloud_normals
+    from scipy.spatial.transform import Rotation
+
+    g = np.linspace(-0.02, 0.02, 11)
+    a, b = np.meshgrid(g, g)
+    a, b = a.ravel(), b.ravel()
+    faces = [np.stack([np.full_like(a, s * 0.02), a, b], 1) for s in (-1, 1)] \
+        + [np.stack([a, np.full_like(a, s * 0.02), b], 1) for s in (-1, 1)] + [np.stack([a, b, np.full_like(a, 0.02)], 1)]
+    cube = np.unique(np.round(np.concatenate(faces), 6), axis=0) + [0.0, 0.0, 0.02]
+    table = np.stack(np.meshgrid(np.linspace(-0.1, 0.1, 40), np.linspace(-0.1, 0.1, 40)), -1).reshape(-1, 2)
+    cloud = np.concatenate([cube, np.c_[table, np.zeros(len(table))]])  # many crop points off the cube
+    top_down = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # approach −z, closing −y
+    turned = top_down @ Rotation.from_euler("z", 45, degrees=True).as_matrix()
+    pos = np.array([[0.0, 0.0, 0.03]] * 2)
+    rot = np.stack([top_down, turned])
+    w = np.array([0.06, 0.07])
+    pts, mask, feats = grasp_crops(cloud, pos, rot, w, np.random.default_rng(0), 64, cloud_normals(cloud),
+                                   contact=True)
+    assert feats.shape == (2, len(GRASP_FEATURES) + len(CONTACT_FEATURES))
+    c = dict(zip(CONTACT_FEATURES, feats[:, len(GRASP_FEATURES):].T))
+    print({k: np.round(v, 2) for k, v in c.items()})
+    assert (c["contact_align_pos"][0] > 0.9) and (c["contact_align_neg"][0] > 0.9)
+    assert (c["contact_flat_pos"][0] > 0.9) and (c["contact_flat_neg"][0] > 0.9)
+    assert (c["contact_flat_pos"][1] < 0.7) and (c["contact_flat_neg"][1] < 0.7)
+    assert (c["contact_n_pos"] > 0).all() and (c["contact_n_neg"] > 0).all()
+    between = pts[..., 4] > 0.5
+    n_between = between.sum(1)
+    assert (n_between > 0).all() and all(between[k, : n_between[k]].all() for k in range(2))
+    _, _, plain = grasp_crops(cloud, pos, rot, w, np.random.default_rng(0), 64, cloud_normals(cloud))
+    assert plain.shape == (2, len(GRASP_FEATURES))
+    np.testing.assert_array_equal(plain[:, [0, 1, 2, 3, 4]], feats[:, [0, 1, 2, 3, 4]])  # same grasp terms
+
+
 def test_tiny_training_loss_falls(tmp_path, small_env):
     """Physics labels of a tiny generated scene, then a few epochs: the loss falls."""
     from grasp_models.antipodal import AntipodalProposer

@@ -72,7 +72,7 @@ class DiffusionProposer:
     """Grasp proposals sampled from the diffusion grasp model.
 
     Args:
-        checkpoint: model file (default: the shipped ``grasp_models/checkpoints/diffusion_v1.pt``).
+        checkpoint: model file (default: the shipped ``grasp_models/checkpoints/diffusion_v2.pt``; ``diffusion_v1.pt`` is its ablation without the randomised training shapes).
         num_grasps: K, the most grasps returned.
         num_anchors: anchor points sampled per scene (default ``DEFAULT_NUM_ANCHORS`` = 256; None: the
             checkpoint config's value, 128 for ``diffusion_v1``).

@@ -35,6 +35,8 @@ Run::
     python -m grasp_models.evaluator.data_gen --out data/evaluator/train --scenes 480 --seed 50000
     python -m grasp_models.evaluator.data_gen --out data/evaluator/val_seen --scenes 40 --seed 90000
     python -m grasp_models.evaluator.data_gen --out data/evaluator/val_unseen --scenes 40 --seed 90000 --split unseen
+    python -m grasp_models.evaluator.data_gen --out data/evaluator/randomised --scenes 150 --seed 71000 \
+        --object-set randomised   # + --diffusion-checkpoint / --refined-from for the generator's own samples
 """
 
 from __future__ import annotations
@@ -127,7 +129,8 @@ def _worker(args: tuple[int, list[int], str, dict]) -> list[dict]:
     split = kw.pop("split")
     ref_ckpt = kw.pop("refined_from")
     diffusion_ckpt = kw.pop("diffusion_checkpoint")
-    env = gym.make("graspenvs/ClutterPick-v0", split=split, num_objects=OBJECTS_PER_SCENE["pick", split])
+    env = gym.make("graspenvs/ClutterPick-v0", split=split, num_objects=OBJECTS_PER_SCENE["pick", split],
+                   object_set=kw.pop("object_set"))
     diffusion = DiffusionProposer(num_grasps=DIFFUSION_K, **({"checkpoint": diffusion_ckpt} if diffusion_ckpt else {}))
     antipodal = AntipodalProposer(num_grasps=64)
     constraints = GraspConstraints()
@@ -147,6 +150,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--scenes", type=int, default=480)
     ap.add_argument("--seed", type=int, default=50_000, help="scene i uses env seed SEED + i")
     ap.add_argument("--split", default="seen", choices=["seen", "unseen"])
+    ap.add_argument("--object-set", default="procedural",
+                    help="'procedural' (the catalogue's --split) or 'randomised' (procedurally randomised "
+                         "training shapes, graspenvs.objects.randomised; --split seen)")
     ap.add_argument("--workers", type=int, default=2, help="processes (one simulator each)")
     for name, default in (("diffusion", 24), ("antipodal", 12), ("near", 20), ("far", 4), ("random", 4),
                           ("refined", 0)):
@@ -161,7 +167,9 @@ def main(argv: list[str] | None = None) -> None:
     seeds = [args.seed + i for i in range(args.scenes)]
     if args.num_refined and not args.refined_from:
         ap.error("--num-refined needs --refined-from CHECKPOINT")
-    kw = {"split": args.split, "refined_from": args.refined_from, "diffusion_checkpoint": args.diffusion_checkpoint,
+    if args.object_set == "randomised" and args.split != "seen":
+        ap.error("the randomised object set is a training set: its objects are all in split 'seen'")
+    kw = {"split": args.split, "object_set": args.object_set, "refined_from": args.refined_from, "diffusion_checkpoint": args.diffusion_checkpoint,
           **{f"num_{n}": getattr(args, f"num_{n}") for n in SOURCES}}
     chunks = [(w, seeds[w:: args.workers], str(out), dict(kw)) for w in range(args.workers)]
     t0 = time.perf_counter()

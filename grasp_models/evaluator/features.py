@@ -14,6 +14,17 @@ height, points between the pads / 32 (clipped at 2), crop fill (points kept / ``
 where the grasp is for the arm — TCP world x, y / 0.3 m, the approach's world x, y and the closing
 axis' sign-free products cx², cy², cx·cy (a parallel jaw is the same grasp turned 180° about its
 approach; the primitive's IK tries both) — from which the evaluator learns IK reachability.
+
+With ``contact=True`` (checkpoint config ``"contact": true``) the crop keeps the points between the pads
+first (then the rest, each group in the call's random order): a random 128 of the ~1 000 crop points
+holds only a handful of the contact faces, and whether the pads meet two opposed faces or an edge and a
+corner is what decides a slip. ``CONTACT_FEATURES`` are then appended to the grasp features — for each
+pad side (TCP-frame +y / −y), the contact layer = the between-pad points within ``CONTACT_LAYER`` of the
+outermost one on that side (what the pad touches first): its point count / 8 (clipped at 2), its mean
+|n · closing axis| (1 = a face square to the pad; the antipodality of the analytic sampler, here an
+input, not a rule), its flatness 1 − mean depth behind the outermost point / ``CONTACT_LAYER`` (≈ 1 for
+a face square to the pad, ≈ 0.5 for an edge or corner, where the PCA normals of a 4 mm cloud blend
+the two faces and the alignment alone cannot tell) and its mean TCP-frame height z / ``LENGTH_SCALE``.
 """
 
 from __future__ import annotations
@@ -31,6 +42,9 @@ NORMAL_FEATURES = ("abs_nx", "abs_ny", "abs_nz", "curvature")
 NORMAL_K = 12  # neighbours of the PCA normals
 GRASP_FEATURES = ("width", "approach_z", "closing_z", "tcp_height", "support", "fill", "x", "y",
                   "approach_x", "approach_y", "closing_xx", "closing_yy", "closing_xy")
+CONTACT_FEATURES = ("contact_n_pos", "contact_align_pos", "contact_flat_pos", "contact_z_pos",
+                    "contact_n_neg", "contact_align_neg", "contact_flat_neg", "contact_z_neg")
+CONTACT_LAYER = 0.005  # m, depth of a pad's contact layer
 REACH_SCALE = 0.3  # m
 NUM_POINTS = 128
 CHUNK = 256  # grasps per GEMM
@@ -46,11 +60,12 @@ def cloud_normals(cloud: np.ndarray) -> np.ndarray:
 
 def grasp_crops(cloud: np.ndarray, positions: np.ndarray, rotations: np.ndarray, widths: np.ndarray,
                 rng: np.random.Generator, num_points: int = NUM_POINTS,
-                normals: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Evaluator inputs for K grasps: ``points`` (K, M, F) f32, ``mask`` (K, M) bool, ``grasp`` (K, 6) f32.
+                normals: np.ndarray | None = None, contact: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Evaluator inputs for K grasps: ``points`` (K, M, F) f32, ``mask`` (K, M) bool, ``grasp`` (K, G) f32.
 
     ``cloud`` (N, 3) world points, metres; ``positions`` (K, 3), ``rotations`` (K, 3, 3), ``widths`` (K,);
-    ``normals`` (N, 4) from :func:`cloud_normals` or None. F = 6, or 10 with normals.
+    ``normals`` (N, 4) from :func:`cloud_normals` or None. F = 6, or 10 with normals; G = 13, or 21 with
+    ``contact`` (between-pad points first in the crop, plus ``CONTACT_FEATURES``; module docstring).
     Empty slots (fewer than M points in the crop) are zeros with ``mask`` False.
     """
     pos = np.asarray(positions, np.float64).reshape(-1, 3)
@@ -61,6 +76,7 @@ def grasp_crops(cloud: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
     feats = np.zeros((k, m, nf), np.float32)
     mask = np.zeros((k, m), bool)
     support = np.zeros(k, np.float32)
+    contact_f = np.zeros((k, len(CONTACT_FEATURES)), np.float32)
     cloud = np.asarray(cloud, np.float32).reshape(-1, 3)
     if len(cloud) and k:
         order = rng.permutation(len(cloud))
@@ -74,8 +90,14 @@ def grasp_crops(cloud: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
                       & (lz >= CROP_LOW[2]) & (lz <= CROP_HIGH[2]))
             half = 0.5 * w[sl, None]
             between = inside & between_pads(lx, ly, lz, w[sl, None])
-            support[sl] = between.sum(1)
-            rank = np.cumsum(inside, axis=1)
+            n_between = between.sum(1)
+            support[sl] = n_between
+            if contact:  # between-pad points take the first slots, the rest of the crop follows
+                rank = np.where(between, np.cumsum(between, axis=1),
+                                n_between[:, None] + np.cumsum(inside & ~between, axis=1))
+                contact_f[sl] = _contact_features(ly, lz, between, None if nrm is None else nrm[:, :3], rot[sl])
+            else:
+                rank = np.cumsum(inside, axis=1)
             ci, pi = np.nonzero(inside & (rank <= m))
             slot = rank[ci, pi] - 1
             x, y, z = lx[ci, pi], ly[ci, pi], lz[ci, pi]
@@ -94,4 +116,43 @@ def grasp_crops(cloud: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
                       np.minimum(support / 32.0, 2.0), mask.sum(1) / m, pos[:, 0] / REACH_SCALE,
                       pos[:, 1] / REACH_SCALE, a[:, 0], a[:, 1], c[:, 0] ** 2, c[:, 1] ** 2, c[:, 0] * c[:, 1]],
                      1).astype(np.float32)
+    if contact:
+        grasp = np.concatenate([grasp, contact_f], 1)
     return feats, mask, grasp
+
+
+def _contact_features(ly: np.ndarray, lz: np.ndarray, between: np.ndarray, normals: np.ndarray | None,
+                      rot: np.ndarray) -> np.ndarray:
+    """(c, 8) ``CONTACT_FEATURES`` of c grasps from their (c, N) TCP-frame y / z planes, the (c, N)
+    between-the-pads mask, the (N, 3) world normals of the (permuted) cloud or None, and the (c, 3, 3)
+    rotations."""
+    c = len(between)
+    out = np.zeros((c, len(CONTACT_FEATURES)), np.float32)
+    gi, pi = np.nonzero(between)
+    if len(gi) == 0:
+        return out
+    y, z = ly[gi, pi], lz[gi, pi]
+    side = (y < 0).astype(np.int64)                       # 0: the +y pad, 1: the −y pad
+    key = 2 * gi + side
+    ay = np.abs(y)
+    outer = np.zeros(2 * c, np.float32)
+    np.maximum.at(outer, key, ay)
+    layer = ay >= outer[key] - CONTACT_LAYER
+    kl = key[layer]
+    n = np.bincount(kl, minlength=2 * c).astype(np.float32)
+    safe = np.maximum(n, 1.0)
+    zm = np.bincount(kl, weights=z[layer], minlength=2 * c) / safe
+    depth = np.bincount(kl, weights=(outer[kl] - ay[layer]) / CONTACT_LAYER, minlength=2 * c) / safe
+    if normals is not None:
+        closing = rot[gi[layer], :, 1].astype(np.float32)   # world closing axis of each layer point's grasp
+        align = np.abs(np.einsum("ij,ij->i", normals[pi[layer]], closing))
+        al = np.bincount(kl, weights=align, minlength=2 * c) / safe
+    else:
+        al = np.zeros(2 * c)
+    for s_ in (0, 1):
+        has = n[s_::2] > 0
+        out[:, 4 * s_] = np.minimum(n[s_::2] / 8.0, 2.0)
+        out[:, 4 * s_ + 1] = al[s_::2]
+        out[:, 4 * s_ + 2] = np.where(has, 1.0 - depth[s_::2], 0.0)
+        out[:, 4 * s_ + 3] = zm[s_::2] / LENGTH_SCALE
+    return out

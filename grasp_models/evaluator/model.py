@@ -14,6 +14,7 @@ import torch
 from torch import nn
 
 from grasp_models.evaluator.features import (
+    CONTACT_FEATURES,
     GRASP_FEATURES,
     NORMAL_FEATURES,
     NUM_POINTS,
@@ -23,7 +24,7 @@ from grasp_models.evaluator.features import (
 )
 
 DEFAULT_CONFIG: dict[str, Any] = {"point_hidden": 64, "point_width": 128, "head_hidden": 128,
-                                  "num_points": NUM_POINTS, "normals": True}
+                                  "num_points": NUM_POINTS, "normals": True, "contact": False}
 
 
 class GraspEvaluator(nn.Module):
@@ -32,7 +33,7 @@ class GraspEvaluator(nn.Module):
         self.config = {**DEFAULT_CONFIG, **(config or {})}
         c = self.config
         c["point_features"] = len(POINT_FEATURES) + (len(NORMAL_FEATURES) if c["normals"] else 0)
-        c["grasp_features"] = len(GRASP_FEATURES)
+        c["grasp_features"] = len(GRASP_FEATURES) + (len(CONTACT_FEATURES) if c["contact"] else 0)
         self.point_mlp = nn.Sequential(nn.Linear(c["point_features"], c["point_hidden"]), nn.ReLU(),
                                        nn.Linear(c["point_hidden"], c["point_width"]), nn.ReLU())
         self.head = nn.Sequential(nn.Linear(2 * c["point_width"] + c["grasp_features"], c["head_hidden"]), nn.ReLU(),
@@ -67,6 +68,7 @@ class GraspEvaluator(nn.Module):
             return np.zeros(0)
         if cloud_features is None:
             cloud_features = self.cloud_features(cloud)
-        p, m, g = grasp_crops(cloud, positions, rotations, widths, rng, self.config["num_points"], cloud_features)
+        p, m, g = grasp_crops(cloud, positions, rotations, widths, rng, self.config["num_points"], cloud_features,
+                              contact=self.config["contact"])
         logits = self(torch.from_numpy(p), torch.from_numpy(m), torch.from_numpy(g))
         return torch.sigmoid(logits).double().numpy()

@@ -51,7 +51,8 @@ def scene_tensors(scenes: list[dict], rng: np.random.Generator, config: dict):
         if config["normals"] and "normals" not in s:
             s["normals"] = cloud_normals(s["cloud"])
     parts = [grasp_crops(s["cloud"], s["grasp_pos"], s["rot"], s["grasp_width"], rng, config["num_points"],
-                         s["normals"] if config["normals"] else None) for s in scenes]
+                         s["normals"] if config["normals"] else None, contact=config.get("contact", False))
+             for s in scenes]
     pts, mask, g = (torch.from_numpy(np.concatenate([p[i] for p in parts])) for i in range(3))
     y = torch.from_numpy(np.concatenate([(s["lifted"] >= 0) for s in scenes]).astype(np.float32))
     return pts, mask, g, y
