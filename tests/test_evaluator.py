@@ -82,11 +82,12 @@ def test_crops_are_in_the_grasp_frame(scene):
 
 
 def test_contact_crop_and_features_see_which_faces_the_pads_meet():
-    """On a 4 cm cube's surface cloud, a top-down grasp closing across two faces has contact layers square
-    to the pads (alignment ≈ 1) and the same grasp turned 45° (closing corner to corner) does not; with
-    ``contact=True`` the between-pad points fill the first crop slots."""
-    from grasp_models.evaluator.features import CONTACT_FEATURES, cloud_normals
+    """On a 4 cm cube's surface cloud, a top-down grasp closing across two faces has flat contact layers
+    square to the pads (alignment and flatness ≈ 1), the same grasp turned 45° (closing corner to corner)
+    does not (flatness ≈ 0.6); with ``contact=True`` the between-pad points fill the first crop slots."""
     from scipy.spatial.transform import Rotation
+
+    from grasp_models.evaluator.features import CONTACT_FEATURES, cloud_normals
 
     g = np.linspace(-0.02, 0.02, 11)
     a, b = np.meshgrid(g, g)
@@ -103,9 +104,9 @@ def test_contact_crop_and_features_see_which_faces_the_pads_meet():
     w = np.array([0.06, 0.07])
     pts, mask, feats = grasp_crops(cloud, pos, rot, w, np.random.default_rng(0), 64, cloud_normals(cloud),
                                    contact=True)
+    assert mask[:, 0].all()
     assert feats.shape == (2, len(GRASP_FEATURES) + len(CONTACT_FEATURES))
     c = dict(zip(CONTACT_FEATURES, feats[:, len(GRASP_FEATURES):].T))
-    print({k: np.round(v, 2) for k, v in c.items()})
     assert (c["contact_align_pos"][0] > 0.9) and (c["contact_align_neg"][0] > 0.9)
     assert (c["contact_flat_pos"][0] > 0.9) and (c["contact_flat_neg"][0] > 0.9)
     assert (c["contact_flat_pos"][1] < 0.7) and (c["contact_flat_neg"][1] < 0.7)

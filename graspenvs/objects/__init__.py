@@ -19,6 +19,7 @@ from graspenvs.objects.library import (
     mesh_paths,
     ycb_asset_dir,
 )
+from graspenvs.objects.randomised import randomised_catalogue  # registers load_catalogue("randomised")
 from graspenvs.objects.shapes import build_parts, extents, geometry_kinds, merged_mesh
 
 __all__ = [
@@ -38,5 +39,6 @@ __all__ = [
     "merged_mesh",
     "mesh_folder",
     "mesh_paths",
+    "randomised_catalogue",
     "ycb_asset_dir",
 ]

@@ -170,11 +170,20 @@ def load_catalogue(object_set: str = "procedural") -> Catalogue:
         return _load_procedural(CATALOGUE_FILE)
     if object_set == "ycb":
         return _load_ycb(ycb_asset_dir())
-    if object_set == "randomised":
-        from graspenvs.objects.randomised import randomised_catalogue
-
-        return randomised_catalogue()
+    if object_set in _GENERATED_SETS:
+        return _GENERATED_SETS[object_set]()
     raise ValueError(f"unknown object set {object_set!r}; valid sets: {', '.join(map(repr, OBJECT_SETS))}")
+
+
+_GENERATED_SETS: dict[str, Any] = {}  # object-set name -> () -> Catalogue, filled by register_object_set
+
+
+def register_object_set(name: str, factory) -> None:
+    """Make ``load_catalogue(name)`` return ``factory()`` (a generated catalogue, e.g. ``"randomised"``,
+    which :mod:`graspenvs.objects.randomised` registers on import)."""
+    if name not in OBJECT_SETS:
+        raise ValueError(f"object set {name!r} is not one of {OBJECT_SETS}")
+    _GENERATED_SETS[name] = factory
 
 
 def load_catalogue_file(path: str | os.PathLike[str]) -> Catalogue:

@@ -31,7 +31,7 @@ import functools
 import numpy as np
 
 from graspenvs.objects import shapes
-from graspenvs.objects.library import Catalogue, ObjectSpec
+from graspenvs.objects.library import Catalogue, ObjectSpec, register_object_set
 
 RANDOMISED_COUNT = 200  # objects in load_catalogue("randomised")
 RANDOMISED_SEED = 0
@@ -144,3 +144,6 @@ def randomised_catalogue(count: int = RANDOMISED_COUNT, seed: int = RANDOMISED_S
     rng = np.random.default_rng(seed)
     return Catalogue(version=f"randomised-{seed}", objects=tuple(random_object(rng, i) for i in range(count)),
                      object_set="randomised")
+
+
+register_object_set("randomised", randomised_catalogue)
