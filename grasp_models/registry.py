@@ -27,6 +27,9 @@ from graspenvs.proposals import GraspProposer
 
 DEFAULT_CANDIDATES = 128  # raw samples the composed proposers ask their base for
 RESAMPLE_BELOW = {"diffusion-raw": 0.7, "diffusion-lang": 0.7}  # evaluator-guided resampling threshold per base (None: off)
+# What evaluator="default" means per base: the base's own on-generator evaluator where one ships (GraspGen's
+# pairing; grasp_models/evaluator/checkpoint.py), else the shared evaluator_v2.
+OWN_EVALUATOR = {"diffusion-raw": "DIFFUSION_V2_EVALUATOR"}
 MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no grasp (best 8 always kept)
 # The proposer of the CLI, the Table-4 matrix and the default job: the composed diffusion proposer. Since
 # 2026-12-18 it is ahead of or level with (within noise) every other shipped proposer in the oracle pick rollouts (same code,
@@ -81,10 +84,10 @@ def _evaluated(base_name: str):
         from grasp_models.refined import EvaluatedProposer, GeneticRefiner
 
         b = PROPOSERS[base_name](num_grasps=max(int(candidates), int(num_grasps)), seed=seed, **(base or {}))
-        if isinstance(evaluator, str) and evaluator == "default" and base_name == "diffusion-raw":
-            from grasp_models.evaluator.checkpoint import DIFFUSION_V2_EVALUATOR
+        if isinstance(evaluator, str) and evaluator == "default" and base_name in OWN_EVALUATOR:
+            from grasp_models.evaluator import checkpoint
 
-            evaluator = DIFFUSION_V2_EVALUATOR  # the generator's own (on-generator) evaluator
+            evaluator = getattr(checkpoint, OWN_EVALUATOR[base_name])
         return EvaluatedProposer(b, evaluator, GraspConstraints(**(constraints or {})),
                                  GeneticRefiner(**(refiner or {})) if refine else None, num_grasps=num_grasps,
                                  resample_below=resample_below, min_score=min_score, seed=seed, threads=threads, **nms)

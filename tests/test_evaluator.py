@@ -331,6 +331,9 @@ def test_registry_names():
     assert d.resample_below == 0.7 and d.min_score == 0.3 and d._can_focus
     a = make_proposer("antipodal+eval", num_grasps=8)
     assert not a._can_focus and a.min_score == 0.3                       # the analytic base cannot be focused
+    # evaluator="default": diffusion gets its own on-generator evaluator (v4, contact inputs), others v2
+    assert d.evaluator.config["contact"] and not a.evaluator.config["contact"]
+    assert not make_proposer("diffusion", num_grasps=8, evaluator=DEFAULT_CHECKPOINT).evaluator.config["contact"]
     assert isinstance(make_proposer("diffusion-raw", num_grasps=8), DiffusionProposer)
 
 

@@ -23,7 +23,7 @@ pad side (TCP-frame +y / −y), the contact layer = the between-pad points withi
 outermost one on that side (what the pad touches first): its point count / 8 (clipped at 2), its mean
 |n · closing axis| (1 = a face square to the pad; the antipodality of the analytic sampler, here an
 input, not a rule), its flatness 1 − mean depth behind the outermost point / ``CONTACT_LAYER`` (≈ 1 for
-a face square to the pad, ≈ 0.5 for an edge or corner, where the PCA normals of a 4 mm cloud blend
+a face square to the pad, ≈ 0.6 for an edge or corner, where the PCA normals of a 4 mm cloud blend
 the two faces and the alignment alone cannot tell) and its mean TCP-frame height z / ``LENGTH_SCALE``.
 """
 
