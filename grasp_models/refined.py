@@ -41,6 +41,12 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
   depth search. On the cross block it finds the tip-to-tip closing the sampler misses, but on 30 + 30
   held-out scenes and the unseen pick rollouts it did not pay for its ~45 ms (docs/results.md), so the
   default is off.
+* **A pitch line search, on for the diffusion composition** (``pitch_steps_deg``): turns about each
+  grasp's closing axis towards a vertical approach, before the depth search. The commonest slip left on
+  the unseen cross block (2.2 cm tall) was a grasp tilted 25–50° with its TCP at the block's top edge
+  (oracle picks, 100 fresh seeds: 12 first attempts failed, 9 of them tilted > 20°, 8 of those with the
+  TCP ≥ 2 cm above the table; with the search 3 failed). On 30 + 30 held-out scenes it raised top-10 from 98.7 / 94.0 % to
+  99.3 / 96.3 % (seen / unseen) for ~40 ms (docs/results.md).
 * **Infeasible children die** (fitness −∞): refinement never returns a grasp that violates a constraint.
 * **A child must be fitter by ``min_gain``** to replace its parent: the evaluator's score of one pose
   varies by a few hundredths with the crop's point subset, and without a margin the GA would climb
@@ -110,6 +116,14 @@ class GeneticRefiner:
             faces the pads meet, and on a flat, branched object (the unseen cross block) a sample that
             closes across an arm slips where the same grasp turned to close tip to tip lifts; the
             random mutation (5°, drift ≤ ``max_turn_deg``) cannot walk there. Empty: off.
+        pitch_steps_deg: after the yaw search and before the depth search every individual is tried
+            turned about its own closing axis through its TCP towards a vertical approach by each of these
+            angles (degrees; capped at the turn that makes the approach as vertical as that axis allows),
+            and the fittest feasible turn replaces it (by ``min_gain``) and becomes its lineage's origin.
+            A turn about the closing axis keeps the pads on the same contacts; it lets a tilted grasp sitting
+            on a low object's top edge reach the depth search's deeper poses, which the tilted fingertips
+            cannot (the table). Empty (the class default): off; the ``diffusion`` composition turns it on
+            (``grasp_models.registry.OWN_REFINER``).
     """
 
     population: int = 64
@@ -125,6 +139,7 @@ class GeneticRefiner:
     min_gain: float = 0.02
     depth_steps: tuple[float, ...] = (0.004, 0.008, 0.012)
     yaw_steps_deg: tuple[float, ...] = ()
+    pitch_steps_deg: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.population < 2 or self.generations < 0:
@@ -145,6 +160,8 @@ class GeneticRefiner:
             return pos, rot, width, score, stats
         if self.yaw_steps_deg:
             self._yaw_search(fitness, constraints, cloud, pos, rot, width, score, stats)
+        if self.pitch_steps_deg:
+            self._pitch_search(fitness, constraints, cloud, pos, rot, width, score, stats)
         origin_p, origin_r = pos.copy(), rot.copy()
         if self.depth_steps:
             self._depth_search(fitness, constraints, cloud, pos, rot, width, score, stats)
@@ -219,6 +236,24 @@ class GeneticRefiner:
         turns = Rotation.from_euler("z", np.asarray(self.yaw_steps_deg, np.float64)[:, None], degrees=True).as_matrix()
         cr = np.einsum("nij,sjk->snik", rot, turns).reshape(-1, 3, 3)
         cp = np.tile(pos, (len(turns), 1))
+        self._keep_fittest(fitness, constraints, cloud, cp, cr, np.ones(len(cp), bool), pos, rot, width, score,
+                           stats)
+
+    def _pitch_search(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, pos: np.ndarray,
+                      rot: np.ndarray, width: np.ndarray, score: np.ndarray, stats: dict) -> None:
+        """Each individual tried turned about its own closing axis through its TCP towards a vertical
+        approach by every ``pitch_steps_deg`` (capped at the turn that makes the approach as vertical as
+        that axis allows); the fittest feasible turn replaces it when fitter by ``min_gain`` (in place)."""
+        c, a = rot[:, :, 1], rot[:, :, 2]
+        down = np.array([0.0, 0.0, -1.0])
+        v = down[None] - (c @ down)[:, None] * c          # the most vertical approach ⊥ the closing axis
+        v /= np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)
+        phi = np.arctan2(np.einsum("ij,ij->i", np.cross(a, v), c), np.einsum("ij,ij->i", a, v))
+        steps = np.deg2rad(np.asarray(self.pitch_steps_deg, np.float64))
+        turn = np.sign(phi)[None] * np.minimum(steps[:, None], np.abs(phi)[None])       # (S, n)
+        turns = Rotation.from_rotvec((turn[:, :, None] * c[None]).reshape(-1, 3)).as_matrix()
+        cr = turns @ np.tile(rot, (len(steps), 1, 1))
+        cp = np.tile(pos, (len(steps), 1))
         self._keep_fittest(fitness, constraints, cloud, cp, cr, np.ones(len(cp), bool), pos, rot, width, score,
                            stats)
 

@@ -30,6 +30,11 @@ RESAMPLE_BELOW = {"diffusion-raw": 0.7, "diffusion-lang": 0.7}  # evaluator-guid
 # What evaluator="default" means per base: the base's own on-generator evaluator where one ships (GraspGen's
 # pairing; grasp_models/evaluator/checkpoint.py), else the shared evaluator_v2.
 OWN_EVALUATOR = {"diffusion-raw": "DIFFUSION_V2_EVALUATOR"}
+# GeneticRefiner arguments a base's composition uses unless ``refiner=`` says otherwise: the diffusion
+# composition turns tilted grasps towards vertical before the depth search (``pitch_steps_deg``; on 30 + 30
+# held-out scenes top-10 98.7 → 99.3 % seen, 94.0 → 96.3 % unseen, ~+40 ms; docs/results.md). The other
+# compositions keep the plain refiner their published figures were measured with.
+OWN_REFINER = {"diffusion-raw": {"pitch_steps_deg": (10.0, 20.0, 30.0)}}
 MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no grasp (best 8 always kept)
 # The proposer of the CLI, the Table-4 matrix and the default job: the composed diffusion proposer. Since
 # 2026-12-18 it is ahead of or level with (within noise) every other shipped proposer in the oracle pick rollouts (same code,
@@ -89,7 +94,8 @@ def _evaluated(base_name: str):
 
             evaluator = getattr(checkpoint, OWN_EVALUATOR[base_name])
         return EvaluatedProposer(b, evaluator, GraspConstraints(**(constraints or {})),
-                                 GeneticRefiner(**(refiner or {})) if refine else None, num_grasps=num_grasps,
+                                 GeneticRefiner(**{**OWN_REFINER.get(base_name, {}), **(refiner or {})}) if refine else None,
+                                 num_grasps=num_grasps,
                                  resample_below=resample_below, min_score=min_score, seed=seed, threads=threads, **nms)
 
     return make
@@ -133,7 +139,9 @@ def make_proposer(name: str, **kwargs: Any):
     ``"default"`` = ``grasp_models/checkpoints/evaluator_v4.pt`` for ``diffusion`` (its generator's own) and
     ``evaluator_v2.pt`` for the other compositions, or None to keep the base ranking),
     ``refine`` (False: no genetic refinement), ``refiner`` / ``constraints`` / ``base`` (dicts of
-    :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments), ``resample_below``
+    :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments; ``refiner`` is laid over
+    the base's ``OWN_REFINER`` entry, so ``refiner={"pitch_steps_deg": ()}`` turns the pitch search off),
+    ``resample_below``
     (None: no second sampling round), ``min_score`` (None: no floor), ``seed``, ``threads``; other
     keywords go to :class:`EvaluatedProposer` (e.g. ``balance_objects``, ``nms_distance``).
     """

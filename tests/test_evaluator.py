@@ -295,6 +295,42 @@ def test_yaw_search_turns_a_grasp_about_its_approach_to_the_fitness_peak(scene):
     assert stats["accepted"] == 2
 
 
+def test_pitch_search_turns_a_tilted_grasp_towards_vertical_about_its_closing_axis(scene):
+    """With a fitness that rewards a vertical approach, the pitch search turns a tilted grasp about its
+    own closing axis through its TCP: same TCP, same closing axis, a more vertical approach, feasible;
+    with a fitness that rewards tilt it leaves the grasp alone (it only turns towards vertical)."""
+    c = GraspConstraints()
+    good = _good(scene)
+    tilted = good[np.argsort(scene["rot"][good, 2, 2])[::-1]]  # the most tilted feasible grasps first
+    p0, r0, w0 = scene["grasp_pos"][tilted[0]], scene["rot"][tilted[0]], scene["grasp_width"][tilted[0]]
+    assert r0[2, 2] > -0.95  # tilted by more than 18°
+
+    def vertical(_p, r, _w):
+        return -r[:, 2, 2] * 10.0
+
+    kw = {"population": 2, "generations": 1, "crossover_rate": 0.0, "mutation_pos_sigma": 0.0,
+          "mutation_rot_sigma_deg": 0.0, "mutation_width_sigma": 0.0, "mutation_depth_sigma": 0.0, "depth_steps": ()}
+    assert GeneticRefiner().pitch_steps_deg == ()
+    ga = GeneticRefiner(**kw, pitch_steps_deg=(10.0, 20.0, 30.0))
+    pos, rot, w = np.stack([p0, p0]), np.stack([r0, r0]), np.array([w0, w0])
+    p2, r2, w2, _, stats = ga.refine(vertical, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(),
+                                      vertical(pos, rot, w), np.random.default_rng(0))
+    assert c.check(scene["cloud"], p2, r2, w2).passed.all()
+    np.testing.assert_allclose(p2, pos, atol=1e-12)
+    np.testing.assert_allclose(r2[:, :, 1], rot[:, :, 1], atol=1e-9)    # turned about the closing axis
+    assert stats["accepted"] == 2 and np.all(r2[:, 2, 2] < r0[2, 2] - 0.05)  # more vertical
+    # The turn never overshoots: at most the angle to the most vertical approach ⊥ the closing axis.
+    y = r0[:, 1]
+    v = np.array([0.0, 0.0, -1.0]) + y[2] * y
+    v /= np.linalg.norm(v)
+    assert np.all(np.einsum("ij,j->i", r2[:, :, 2], v) >= r0[:, 2] @ v - 1e-9)
+    p3, r3, _, _, stats3 = ga.refine(lambda p, r, w_: -vertical(p, r, w_), c, scene["cloud"], pos.copy(), rot.copy(),
+                                     w.copy(), -vertical(pos, rot, w), np.random.default_rng(0))
+    np.testing.assert_array_equal(r3, rot)
+    np.testing.assert_array_equal(p3, pos)
+    assert stats3["accepted"] == 0
+
+
 def test_evaluated_proposer_feasible_deterministic_and_names_true(scene):
     prop = EvaluatedProposer(_FixedProposer(scene), "default", refiner=GeneticRefiner(), num_grasps=16)
     pts = scene["points"]
@@ -334,6 +370,11 @@ def test_registry_names():
     # evaluator="default": diffusion gets its own on-generator evaluator (v4, contact inputs), others v2
     assert d.evaluator.config["contact"] and not a.evaluator.config["contact"]
     assert not make_proposer("diffusion", num_grasps=8, evaluator=DEFAULT_CHECKPOINT).evaluator.config["contact"]
+    # the refiner: diffusion's pitch search on (OWN_REFINER), others plain; refiner= is laid over it
+    assert d.refiner.pitch_steps_deg == (10.0, 20.0, 30.0) and a.refiner.pitch_steps_deg == ()
+    g5 = make_proposer("diffusion", num_grasps=8, refiner={"generations": 5}).refiner
+    assert g5.generations == 5 and g5.pitch_steps_deg == (10.0, 20.0, 30.0)
+    assert make_proposer("diffusion", num_grasps=8, refiner={"pitch_steps_deg": ()}).refiner.pitch_steps_deg == ()
     assert isinstance(make_proposer("diffusion-raw", num_grasps=8), DiffusionProposer)
 
 
