@@ -41,9 +41,10 @@ MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no g
 # 15 runs per case: seen 99.3 % / 1.79 planning steps, analytic 96.7 % / 1.93, antipodal+eval 99.3 % / 1.85;
 # unseen 100 % / 1.05, analytic and antipodal+eval 100 % / 1.03) and the learned a2 policy does best with
 # it (seen 98.7 % / 1.84 vs 96.0 % / 2.13 with analytic proposals; docs/results.md). Since the later
-# 2026-12-18 switch to diffusion_v2 + evaluator_v4 it is close on the unseen planning steps too (375
-# paired episodes: 1.037 vs the analytic 1.016, Wilcoxon p = 0.09, all of it on the teal cross block;
-# v1 was +0.08, p = 0.008). It costs ~2-3x the analytic sampler's time per call.
+# 2026-12-18 switch to diffusion_v2 + evaluator_v4 and the pitch search it is level on the planning steps
+# within noise (seen 1.96 vs the analytic 1.93 over each one's successes, 1.90 vs 1.93 over the episodes
+# both won; unseen, 375 paired episodes: 1.027 vs 1.016, Wilcoxon p = 0.35, most of it on the teal cross
+# block) and ahead in success (seen 100 % vs 96.7 %). It costs ~2-3x the analytic sampler's time per call.
 DEFAULT_PROPOSER = "diffusion"
 
 
