@@ -37,10 +37,12 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
   rises steeply as it is moved down its approach (unseen cross block, case ``pick_unseen_00``: 0.69 →
   0.91 at 6 mm deeper, and physics lifts the deeper ones while the sampled one slips), so every
   individual is first tried at ``depth_steps`` deeper before the random generations.
-* **A yaw line search, opt-in** (``yaw_steps_deg``): turns about each grasp's approach, before the
-  depth search. On the cross block it finds the tip-to-tip closing the sampler misses, but on 30 + 30
-  held-out scenes and the unseen pick rollouts it did not pay for its ~45 ms (docs/results.md), so the
-  default is off.
+* **A yaw line search, on for the diffusion composition** (``yaw_steps_deg``): turns about each grasp's
+  approach, before the pitch and depth searches. On the cross block it finds the tip-to-tip closing
+  the sampler misses; with the first model and evaluator (v1 + evaluator v2) it did not pay for its
+  ~45 ms on 30 + 30 held-out scenes and the unseen pick rollouts, with ``diffusion_v2`` + evaluator v4
+  and the pitch search it does (unseen rollouts, 375 paired episodes: 1.027 → 1.019 planning steps;
+  docs/results.md). The class default is off.
 * **A pitch line search, on for the diffusion composition** (``pitch_steps_deg``): turns about each
   grasp's closing axis towards a vertical approach, before the depth search. The commonest slip left on
   the unseen cross block (2.2 cm tall) was a grasp tilted 25–50° with its TCP at the block's top edge
@@ -115,7 +117,8 @@ class GeneticRefiner:
             it (by ``min_gain``) and becomes its lineage's origin: the closing direction decides which
             faces the pads meet, and on a flat, branched object (the unseen cross block) a sample that
             closes across an arm slips where the same grasp turned to close tip to tip lifts; the
-            random mutation (5°, drift ≤ ``max_turn_deg``) cannot walk there. Empty: off.
+            random mutation (5°, drift ≤ ``max_turn_deg``) cannot walk there. Empty (the class default):
+            off; the ``diffusion`` composition turns it on (``grasp_models.registry.OWN_REFINER``).
         pitch_steps_deg: after the yaw search and before the depth search every individual is tried
             turned about its own closing axis through its TCP towards a vertical approach by each of these
             angles (degrees; capped at the turn that makes the approach as vertical as that axis allows),

@@ -31,20 +31,21 @@ RESAMPLE_BELOW = {"diffusion-raw": 0.7, "diffusion-lang": 0.7}  # evaluator-guid
 # pairing; grasp_models/evaluator/checkpoint.py), else the shared evaluator_v2.
 OWN_EVALUATOR = {"diffusion-raw": "DIFFUSION_V2_EVALUATOR"}
 # GeneticRefiner arguments a base's composition uses unless ``refiner=`` says otherwise: the diffusion
-# composition turns tilted grasps towards vertical before the depth search (``pitch_steps_deg``; on 30 + 30
-# held-out scenes top-10 98.7 → 99.3 % seen, 94.0 → 96.3 % unseen, ~+40 ms; docs/results.md). The other
-# compositions keep the plain refiner their published figures were measured with.
-OWN_REFINER = {"diffusion-raw": {"pitch_steps_deg": (10.0, 20.0, 30.0)}}
+# composition turns each grasp about its approach (``yaw_steps_deg``) and then towards a vertical approach
+# about its closing axis (``pitch_steps_deg``) before the depth search (unseen oracle rollouts, 375 paired
+# episodes: 1.037 → 1.019 planning steps, the analytic sampler 1.016; seen 1.86 → 1.83 vs 1.93;
+# ~+85 ms; docs/results.md). The other compositions keep the plain refiner their figures were measured with.
+OWN_REFINER = {"diffusion-raw": {"yaw_steps_deg": (-45.0, -22.5, 22.5, 45.0), "pitch_steps_deg": (10.0, 20.0, 30.0)}}
 MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no grasp (best 8 always kept)
 # The proposer of the CLI, the Table-4 matrix and the default job: the composed diffusion proposer. Since
 # 2026-12-18 it is ahead of or level with (within noise) every other shipped proposer in the oracle pick rollouts (same code,
 # 15 runs per case: seen 99.3 % / 1.79 planning steps, analytic 96.7 % / 1.93, antipodal+eval 99.3 % / 1.85;
 # unseen 100 % / 1.05, analytic and antipodal+eval 100 % / 1.03) and the learned a2 policy does best with
 # it (seen 98.7 % / 1.84 vs 96.0 % / 2.13 with analytic proposals; docs/results.md). Since the later
-# 2026-12-18 switch to diffusion_v2 + evaluator_v4 and the pitch search it is level on the planning steps
-# within noise (seen 1.96 vs the analytic 1.93 over each one's successes, 1.90 vs 1.93 over the episodes
-# both won; unseen, 375 paired episodes: 1.027 vs 1.016, Wilcoxon p = 0.35, most of it on the teal cross
-# block) and ahead in success (seen 100 % vs 96.7 %). It costs ~2-3x the analytic sampler's time per call.
+# 2026-12-18 switch to diffusion_v2 + evaluator_v4 and the yaw and pitch searches it is level or ahead on
+# the planning steps too (seen 1.83 vs the analytic 1.93; unseen, 375 paired episodes: 1.019 vs 1.016,
+# Wilcoxon p = 0.80, 7 retries vs 6) and ahead in seen success (99.3 % vs 96.7 %). It costs ~2-3x the
+# analytic sampler's time per call.
 DEFAULT_PROPOSER = "diffusion"
 
 

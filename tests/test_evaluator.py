@@ -370,11 +370,13 @@ def test_registry_names():
     # evaluator="default": diffusion gets its own on-generator evaluator (v4, contact inputs), others v2
     assert d.evaluator.config["contact"] and not a.evaluator.config["contact"]
     assert not make_proposer("diffusion", num_grasps=8, evaluator=DEFAULT_CHECKPOINT).evaluator.config["contact"]
-    # the refiner: diffusion's pitch search on (OWN_REFINER), others plain; refiner= is laid over it
-    assert d.refiner.pitch_steps_deg == (10.0, 20.0, 30.0) and a.refiner.pitch_steps_deg == ()
+    # the refiner: diffusion's yaw and pitch searches on (OWN_REFINER), others plain; refiner= is laid over it
+    assert d.refiner.pitch_steps_deg == (10.0, 20.0, 30.0) and d.refiner.yaw_steps_deg == (-45.0, -22.5, 22.5, 45.0)
+    assert a.refiner.pitch_steps_deg == () and a.refiner.yaw_steps_deg == ()
     g5 = make_proposer("diffusion", num_grasps=8, refiner={"generations": 5}).refiner
     assert g5.generations == 5 and g5.pitch_steps_deg == (10.0, 20.0, 30.0)
-    assert make_proposer("diffusion", num_grasps=8, refiner={"pitch_steps_deg": ()}).refiner.pitch_steps_deg == ()
+    off = make_proposer("diffusion", num_grasps=8, refiner={"pitch_steps_deg": (), "yaw_steps_deg": ()}).refiner
+    assert off.pitch_steps_deg == () and off.yaw_steps_deg == () and off.depth_steps == d.refiner.depth_steps
     assert isinstance(make_proposer("diffusion-raw", num_grasps=8), DiffusionProposer)
 
 
