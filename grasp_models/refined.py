@@ -47,8 +47,8 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
   grasp's closing axis towards a vertical approach, before the depth search. The commonest slip left on
   the unseen cross block (2.2 cm tall) was a grasp tilted 25–50° with its TCP at the block's top edge
   (oracle picks, 100 fresh seeds: 12 first attempts failed, 9 of them tilted > 20°, 8 of those with the
-  TCP ≥ 2 cm above the table; with the search 3 failed). On 30 + 30 held-out scenes it raised top-10 from 98.7 / 94.0 % to
-  99.3 / 96.3 % (seen / unseen) for ~40 ms (docs/results.md).
+  TCP ≥ 2 cm above the table; with the search 3 failed). On 30 + 30 held-out scenes it raised top-10
+  from 98.7 / 94.0 % to 99.3 / 96.3 % (seen / unseen) for ~40 ms (docs/results.md).
 * **Infeasible children die** (fitness −∞): refinement never returns a grasp that violates a constraint.
 * **A child must be fitter by ``min_gain``** to replace its parent: the evaluator's score of one pose
   varies by a few hundredths with the crop's point subset, and without a margin the GA would climb

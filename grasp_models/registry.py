@@ -34,7 +34,7 @@ OWN_EVALUATOR = {"diffusion-raw": "DIFFUSION_V2_EVALUATOR"}
 # composition turns each grasp about its approach (``yaw_steps_deg``) and then towards a vertical approach
 # about its closing axis (``pitch_steps_deg``) before the depth search (unseen oracle rollouts, 375 paired
 # episodes: 1.037 → 1.019 planning steps, the analytic sampler 1.016; seen 1.86 → 1.83 vs 1.93;
-# ~+85 ms; docs/results.md). The other compositions keep the plain refiner their figures were measured with.
+# ~+80 ms; docs/results.md). The other compositions keep the plain refiner their figures were measured with.
 OWN_REFINER = {"diffusion-raw": {"yaw_steps_deg": (-45.0, -22.5, 22.5, 45.0), "pitch_steps_deg": (10.0, 20.0, 30.0)}}
 MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no grasp (best 8 always kept)
 # The proposer of the CLI, the Table-4 matrix and the default job: the composed diffusion proposer. Since
@@ -142,9 +142,8 @@ def make_proposer(name: str, **kwargs: Any):
     ``evaluator_v2.pt`` for the other compositions, or None to keep the base ranking),
     ``refine`` (False: no genetic refinement), ``refiner`` / ``constraints`` / ``base`` (dicts of
     :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments; ``refiner`` is laid over
-    the base's ``OWN_REFINER`` entry, so ``refiner={"pitch_steps_deg": ()}`` turns the pitch search off),
-    ``resample_below``
-    (None: no second sampling round), ``min_score`` (None: no floor), ``seed``, ``threads``; other
+    the base's ``OWN_REFINER`` entry, so ``refiner={"yaw_steps_deg": (), "pitch_steps_deg": ()}`` turns
+    ``diffusion``'s yaw and pitch searches off), ``resample_below`` (None: no second sampling round), ``min_score`` (None: no floor), ``seed``, ``threads``; other
     keywords go to :class:`EvaluatedProposer` (e.g. ``balance_objects``, ``nms_distance``).
     """
     proposer = resolve_proposer(name)(**kwargs)
