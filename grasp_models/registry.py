@@ -144,7 +144,8 @@ def make_proposer(name: str, **kwargs: Any):
     :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments; ``refiner`` is laid over
     the base's ``OWN_REFINER`` entry, so ``refiner={"yaw_steps_deg": (), "pitch_steps_deg": ()}`` turns
     ``diffusion``'s yaw and pitch searches off), ``resample_below`` (None: no second sampling round),
-    ``min_score`` (None: no floor), ``seed``, ``threads``; other keywords go to :class:`EvaluatedProposer` (e.g. ``balance_objects``, ``nms_distance``).
+    ``min_score`` (None: no floor), ``seed``, ``threads``; other keywords go to :class:`EvaluatedProposer`
+    (e.g. ``balance_objects``, ``nms_distance``).
     """
     proposer = resolve_proposer(name)(**kwargs)
     if not isinstance(proposer, GraspProposer):
