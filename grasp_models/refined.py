@@ -49,6 +49,15 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
   (oracle picks, 100 fresh seeds: 12 first attempts failed, 9 of them tilted > 20°, 8 of those with the
   TCP ≥ 2 cm above the table; with the search 3 failed). On 30 + 30 held-out scenes it raised top-10
   from 98.7 / 94.0 % to 99.3 / 96.3 % (seen / unseen) for ~40 ms (docs/results.md).
+* **A level line search and an upright prior, on for the diffusion composition** (``level_steps_deg``,
+  ``upright_tolerance`` 0.05): turns about each grasp's x axis towards a horizontal closing axis, after
+  the yaw search, and lets the level and pitch searches keep the most upright turn within 0.05 of the
+  best evaluator score. The evaluator's labels are lift-and-hold; they do not see an object swing in
+  the hand while it is carried. In pick-n-place oracle rollouts (unseen, 60 episodes) every failure
+  of the composition came after a successful lift: failed places had swung 13–15° in the hand during
+  the lift (successful ones 4–5°) and their closing axes tilted |c_z| 0.15–0.23 (0.09–0.12; the
+  analytic sampler's 0). With the search 51 → 58 of 60 (the analytic sampler 60); top-10 on 30 + 30
+  held-out scenes 99.3 / 97.7 → 99.3 / 98.0 % (docs/results.md).
 * **Infeasible children die** (fitness −∞): refinement never returns a grasp that violates a constraint.
 * **A child must be fitter by ``min_gain``** to replace its parent: the evaluator's score of one pose
   varies by a few hundredths with the crop's point subset, and without a margin the GA would climb
@@ -127,6 +136,20 @@ class GeneticRefiner:
             on a low object's top edge reach the depth search's deeper poses, which the tilted fingertips
             cannot (the table). Empty (the class default): off; the ``diffusion`` composition turns it on
             (``grasp_models.registry.OWN_REFINER``).
+        level_steps_deg: after the yaw search and before the pitch search every individual is tried turned
+            about its own x axis (⊥ closing and approach) through its TCP towards a horizontal closing axis
+            by each of these angles (degrees; capped at the turn that levels it). A grasp whose closing
+            line is tilted holds the object on a sloping pair of contacts, and the object swings about
+            that line when the arm accelerates: lift-and-hold labels do not see it, but a carried object
+            then lands off its target or tilted (pick-n-place oracle rollouts, docs/results.md; the
+            analytic sampler's grasps always close horizontally). Empty (the class default): off; the
+            ``diffusion`` composition turns it on (``grasp_models.registry.OWN_REFINER``).
+        upright_tolerance: how the level and pitch searches keep a turn. 0 (the class default): the
+            fittest feasible turn, if fitter by ``min_gain`` (the searches then only follow the
+            evaluator). > 0: the largest feasible turn whose fitness is within this much of the best of
+            the individual and its turns — an explicit prior for upright grasps (vertical approach,
+            level closing) that the evaluator's lift-and-hold labels cannot supply, traded for at most
+            this much evaluator score. The ``diffusion`` composition uses 0.05.
     """
 
     population: int = 64
@@ -143,10 +166,14 @@ class GeneticRefiner:
     depth_steps: tuple[float, ...] = (0.004, 0.008, 0.012)
     yaw_steps_deg: tuple[float, ...] = ()
     pitch_steps_deg: tuple[float, ...] = ()
+    level_steps_deg: tuple[float, ...] = ()
+    upright_tolerance: float = 0.0
 
     def __post_init__(self) -> None:
         if self.population < 2 or self.generations < 0:
             raise ValueError(f"population must be ≥ 2 and generations ≥ 0, got {self.population}, {self.generations}")
+        if not (np.isfinite(self.upright_tolerance) and self.upright_tolerance >= 0.0):
+            raise ValueError(f"upright_tolerance must be a finite number ≥ 0, got {self.upright_tolerance}")
 
     def refine(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, pos: np.ndarray, rot: np.ndarray,
                width: np.ndarray, score: np.ndarray, rng: np.random.Generator):
@@ -163,6 +190,8 @@ class GeneticRefiner:
             return pos, rot, width, score, stats
         if self.yaw_steps_deg:
             self._yaw_search(fitness, constraints, cloud, pos, rot, width, score, stats)
+        if self.level_steps_deg:
+            self._level_search(fitness, constraints, cloud, pos, rot, width, score, stats)
         if self.pitch_steps_deg:
             self._pitch_search(fitness, constraints, cloud, pos, rot, width, score, stats)
         origin_p, origin_r = pos.copy(), rot.copy()
@@ -246,19 +275,54 @@ class GeneticRefiner:
                       rot: np.ndarray, width: np.ndarray, score: np.ndarray, stats: dict) -> None:
         """Each individual tried turned about its own closing axis through its TCP towards a vertical
         approach by every ``pitch_steps_deg`` (capped at the turn that makes the approach as vertical as
-        that axis allows); the fittest feasible turn replaces it when fitter by ``min_gain`` (in place)."""
+        that axis allows); kept by :meth:`_turn_towards`."""
         c, a = rot[:, :, 1], rot[:, :, 2]
         down = np.array([0.0, 0.0, -1.0])
         v = down[None] - (c @ down)[:, None] * c          # the most vertical approach ⊥ the closing axis
         v /= np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)
         phi = np.arctan2(np.einsum("ij,ij->i", np.cross(a, v), c), np.einsum("ij,ij->i", a, v))
-        steps = np.deg2rad(np.asarray(self.pitch_steps_deg, np.float64))
+        self._turn_towards(fitness, constraints, cloud, c, phi, self.pitch_steps_deg, pos, rot, width, score, stats)
+
+    def _level_search(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, pos: np.ndarray,
+                      rot: np.ndarray, width: np.ndarray, score: np.ndarray, stats: dict) -> None:
+        """Each individual tried turned about its own x axis (⊥ closing and approach) through its TCP
+        towards a horizontal closing axis by every ``level_steps_deg`` (capped at the turn that levels
+        it); kept by :meth:`_turn_towards`."""
+        x, c, a = rot[:, :, 0], rot[:, :, 1], rot[:, :, 2]
+        # Turning by φ about x moves c to c cos φ + (x × c) sin φ, and x × c = a (right-handed frame):
+        # level when c_z cos φ + a_z sin φ = 0; the smaller of the two solutions.
+        phi = np.arctan(-c[:, 2] / np.where(np.abs(a[:, 2]) > 1e-9, a[:, 2], 1e-9))
+        self._turn_towards(fitness, constraints, cloud, x, phi, self.level_steps_deg, pos, rot, width, score, stats)
+
+    def _turn_towards(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, axis: np.ndarray,
+                      phi: np.ndarray, steps_deg: tuple[float, ...], pos: np.ndarray, rot: np.ndarray,
+                      width: np.ndarray, score: np.ndarray, stats: dict) -> None:
+        """A turn line search: each individual tried turned about its ``axis`` (n, 3, world, through the
+        TCP) by each step (degrees) in the direction of ``phi`` (n, rad, the turn to the target pose),
+        never past ``phi``. With ``upright_tolerance`` 0 the fittest feasible turn replaces the individual
+        when fitter by ``min_gain``; with a tolerance, the largest feasible turn whose fitness is within
+        it of the best of the individual and its turns (the individual itself being a turn of 0)."""
+        n = len(pos)
+        steps = np.deg2rad(np.asarray(steps_deg, np.float64))
         turn = np.sign(phi)[None] * np.minimum(steps[:, None], np.abs(phi)[None])       # (S, n)
-        turns = Rotation.from_rotvec((turn[:, :, None] * c[None]).reshape(-1, 3)).as_matrix()
+        turns = Rotation.from_rotvec((turn[:, :, None] * axis[None]).reshape(-1, 3)).as_matrix()
         cr = turns @ np.tile(rot, (len(steps), 1, 1))
         cp = np.tile(pos, (len(steps), 1))
-        self._keep_fittest(fitness, constraints, cloud, cp, cr, np.ones(len(cp), bool), pos, rot, width, score,
-                           stats)
+        if self.upright_tolerance <= 0.0:
+            self._keep_fittest(fitness, constraints, cloud, cp, cr, np.ones(len(cp), bool), pos, rot, width, score,
+                               stats)
+            return
+        f = _children_fitness(fitness, constraints, cloud, cp, cr, np.tile(width, len(steps)),
+                              np.ones(len(cp), bool), stats).reshape(len(steps), n)
+        best = np.maximum(score, f.max(axis=0))
+        amount = np.where(f >= best[None] - self.upright_tolerance, np.abs(turn), -1.0)   # (S, n)
+        pick = np.argmax(amount, axis=0)
+        win = amount[pick, np.arange(n)] > 1e-6
+        idx = np.flatnonzero(win)
+        pos[win] = cp.reshape(len(steps), n, 3)[pick[win], idx]
+        rot[win] = cr.reshape(len(steps), n, 3, 3)[pick[win], idx]
+        score[win] = f[pick[win], idx]
+        stats["accepted"] += int(win.sum())
 
     def _keep_fittest(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, cp: np.ndarray,
                       cr: np.ndarray, in_bound: np.ndarray, pos: np.ndarray, rot: np.ndarray, width: np.ndarray,

@@ -31,11 +31,16 @@ RESAMPLE_BELOW = {"diffusion-raw": 0.7, "diffusion-lang": 0.7}  # evaluator-guid
 # pairing; grasp_models/evaluator/checkpoint.py), else the shared evaluator_v2.
 OWN_EVALUATOR = {"diffusion-raw": "DIFFUSION_V2_EVALUATOR"}
 # GeneticRefiner arguments a base's composition uses unless ``refiner=`` says otherwise: the diffusion
-# composition turns each grasp about its approach (``yaw_steps_deg``) and then towards a vertical approach
-# about its closing axis (``pitch_steps_deg``) before the depth search (unseen oracle rollouts, 375 paired
-# episodes: 1.037 → 1.019 planning steps, the analytic sampler 1.016; seen 1.86 → 1.83 vs 1.93;
-# ~+80 ms; docs/results.md). The other compositions keep the plain refiner their figures were measured with.
-OWN_REFINER = {"diffusion-raw": {"yaw_steps_deg": (-45.0, -22.5, 22.5, 45.0), "pitch_steps_deg": (10.0, 20.0, 30.0)}}
+# composition turns each grasp about its approach (``yaw_steps_deg``), then towards a level closing axis
+# (``level_steps_deg``) and towards a vertical approach (``pitch_steps_deg``), keeping the most upright turn
+# within ``upright_tolerance`` of the best evaluator score, before the depth search. Yaw + pitch: unseen oracle
+# pick rollouts, 375 paired episodes, 1.037 → 1.019 planning steps (the analytic sampler 1.016). Level +
+# tolerance (2026-12-20): pick-n-place unseen oracle, 60 episodes, 51 → 58 successes (the analytic sampler
+# 60: tilted closing lines let a carried object swing and land off target); pick unseen 375 episodes 1.013 →
+# 1.005 steps with 1 failure (a slip); docs/results.md. The other compositions keep the plain refiner
+# their figures were measured with.
+OWN_REFINER = {"diffusion-raw": {"yaw_steps_deg": (-45.0, -22.5, 22.5, 45.0), "level_steps_deg": (5.0, 10.0, 15.0),
+                                 "pitch_steps_deg": (10.0, 20.0, 30.0), "upright_tolerance": 0.05}}
 MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no grasp (best 8 always kept)
 # The proposer of the CLI, the Table-4 matrix and the default job: the composed diffusion proposer. Since
 # 2026-12-18 it is ahead of or level with (within noise) every other shipped proposer in the oracle pick rollouts (same code,
@@ -142,8 +147,9 @@ def make_proposer(name: str, **kwargs: Any):
     ``evaluator_v2.pt`` for the other compositions, or None to keep the base ranking),
     ``refine`` (False: no genetic refinement), ``refiner`` / ``constraints`` / ``base`` (dicts of
     :class:`GeneticRefiner` / :class:`GraspConstraints` / base-proposer arguments; ``refiner`` is laid over
-    the base's ``OWN_REFINER`` entry, so ``refiner={"yaw_steps_deg": (), "pitch_steps_deg": ()}`` turns
-    ``diffusion``'s yaw and pitch searches off), ``resample_below`` (None: no second sampling round),
+    the base's ``OWN_REFINER`` entry, so ``refiner={"yaw_steps_deg": (), "level_steps_deg": (),
+    "pitch_steps_deg": ()}`` turns ``diffusion``'s yaw, level and pitch searches off),
+    ``resample_below`` (None: no second sampling round),
     ``min_score`` (None: no floor), ``seed``, ``threads``; other keywords go to :class:`EvaluatedProposer`
     (e.g. ``balance_objects``, ``nms_distance``).
     """

@@ -331,6 +331,63 @@ def test_pitch_search_turns_a_tilted_grasp_towards_vertical_about_its_closing_ax
     assert stats3["accepted"] == 0
 
 
+def test_level_search_levels_the_closing_axis_and_the_tolerance_prefers_the_larger_turn(scene):
+    """The level search (off by default) turns a grasp whose closing axis is tilted about its own x axis
+    through its TCP: same TCP, same x axis, a more horizontal closing axis that never overshoots level,
+    feasible. With ``upright_tolerance`` 0 it only follows the fitness; with a tolerance it keeps the
+    largest feasible turn whose fitness is within the tolerance of the best."""
+    from scipy.spatial.transform import Rotation
+
+    c = GraspConstraints()
+    assert GeneticRefiner().level_steps_deg == () and GeneticRefiner().upright_tolerance == 0.0
+    with pytest.raises(ValueError, match="upright_tolerance"):
+        GeneticRefiner(upright_tolerance=float("nan"))
+    with pytest.raises(ValueError, match="upright_tolerance"):
+        GeneticRefiner(upright_tolerance=-0.1)
+    good = _good(scene)
+    # Tilt feasible labelled grasps' closing axes by 20° about their x axes and keep one that stays feasible.
+    tilt = Rotation.from_euler("x", 20.0, degrees=True).as_matrix()
+    r_tilted = scene["rot"][good] @ tilt
+    ok = c.check(scene["cloud"], scene["grasp_pos"][good], r_tilted, scene["grasp_width"][good]).passed
+    ok &= np.abs(r_tilted[:, 2, 1]) > 0.25                      # |c_z| > 0.25: clearly not level
+    assert ok.any()
+    k = np.flatnonzero(ok)[0]
+    p0, r0, w0 = scene["grasp_pos"][good[k]], r_tilted[k], scene["grasp_width"][good[k]]
+
+    def level(_p, r, _w):  # rewards a horizontal closing axis
+        return -np.abs(r[:, 2, 1]) * 10.0
+
+    kw = {"population": 2, "generations": 1, "crossover_rate": 0.0, "mutation_pos_sigma": 0.0,
+          "mutation_rot_sigma_deg": 0.0, "mutation_width_sigma": 0.0, "mutation_depth_sigma": 0.0, "depth_steps": ()}
+    ga = GeneticRefiner(**kw, level_steps_deg=(5.0, 10.0, 15.0, 60.0))
+    pos, rot, w = np.stack([p0, p0]), np.stack([r0, r0]), np.array([w0, w0])
+    p2, r2, w2, _, stats = ga.refine(level, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(),
+                                     level(pos, rot, w), np.random.default_rng(0))
+    assert c.check(scene["cloud"], p2, r2, w2).passed.all()
+    np.testing.assert_allclose(p2, pos, atol=1e-12)
+    np.testing.assert_allclose(r2[:, :, 0], rot[:, :, 0], atol=1e-9)    # turned about the grasp x axis
+    assert stats["accepted"] == 2 and np.all(np.abs(r2[:, 2, 1]) < abs(r0[2, 1]) - 0.05)
+    assert np.all(np.sign(r2[:, 2, 1]) * np.sign(r0[2, 1]) >= 0) or np.allclose(r2[:, 2, 1], 0, atol=1e-9)
+    # A flat fitness: tolerance 0 keeps the grasp (no gain), tolerance 0.05 turns it as far as allowed.
+    flat = lambda p, r, w_: np.zeros(len(p))
+    _, r3, _, _, s3 = GeneticRefiner(**kw, level_steps_deg=(5.0, 10.0)).refine(
+        flat, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(), flat(pos, rot, w), np.random.default_rng(0))
+    np.testing.assert_array_equal(r3, rot)
+    assert s3["accepted"] == 0
+    tol = GeneticRefiner(**kw, level_steps_deg=(5.0, 10.0), upright_tolerance=0.05)
+    _, r4, _, _, s4 = tol.refine(flat, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(), flat(pos, rot, w),
+                                 np.random.default_rng(0))
+    angle = np.rad2deg(np.arccos(np.clip(np.einsum("ij,j->i", r4[:, :, 1], r0[:, 1]), -1, 1)))
+    assert s4["accepted"] == 2 and c.check(scene["cloud"], p2, r4, w2).passed.all()
+    np.testing.assert_allclose(angle, 10.0, atol=1e-6)                 # the larger of the two steps
+    # A fitness that falls 0.04 per 5° of turn: tolerance 0.05 allows the 5° step only.
+    drop = lambda p, r, w_: -0.008 * np.rad2deg(np.arccos(np.clip(r[:, :, 1] @ r0[:, 1], -1, 1)))
+    _, r5, _, _, _ = tol.refine(drop, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(), drop(pos, rot, w),
+                                np.random.default_rng(0))
+    angle5 = np.rad2deg(np.arccos(np.clip(np.einsum("ij,j->i", r5[:, :, 1], r0[:, 1]), -1, 1)))
+    np.testing.assert_allclose(angle5, 5.0, atol=1e-6)
+
+
 def test_evaluated_proposer_feasible_deterministic_and_names_true(scene):
     prop = EvaluatedProposer(_FixedProposer(scene), "default", refiner=GeneticRefiner(), num_grasps=16)
     pts = scene["points"]
@@ -370,9 +427,11 @@ def test_registry_names():
     # evaluator="default": diffusion gets its own on-generator evaluator (v4, contact inputs), others v2
     assert d.evaluator.config["contact"] and not a.evaluator.config["contact"]
     assert not make_proposer("diffusion", num_grasps=8, evaluator=DEFAULT_CHECKPOINT).evaluator.config["contact"]
-    # the refiner: diffusion's yaw and pitch searches on (OWN_REFINER), others plain; refiner= is laid over it
+    # the refiner: diffusion's yaw, level and pitch searches on (OWN_REFINER), others plain; refiner= is laid over it
     assert d.refiner.pitch_steps_deg == (10.0, 20.0, 30.0) and d.refiner.yaw_steps_deg == (-45.0, -22.5, 22.5, 45.0)
-    assert a.refiner.pitch_steps_deg == () and a.refiner.yaw_steps_deg == ()
+    assert d.refiner.level_steps_deg == (5.0, 10.0, 15.0) and d.refiner.upright_tolerance == 0.05
+    assert a.refiner.pitch_steps_deg == () and a.refiner.yaw_steps_deg == () and a.refiner.level_steps_deg == ()
+    assert a.refiner.upright_tolerance == 0.0
     g5 = make_proposer("diffusion", num_grasps=8, refiner={"generations": 5}).refiner
     assert g5.generations == 5 and g5.pitch_steps_deg == (10.0, 20.0, 30.0)
     off = make_proposer("diffusion", num_grasps=8, refiner={"pitch_steps_deg": (), "yaw_steps_deg": ()}).refiner
