@@ -49,15 +49,16 @@ Choices where the paper is vague (written down here, measured in ``bench/bench_g
   (oracle picks, 100 fresh seeds: 12 first attempts failed, 9 of them tilted > 20°, 8 of those with the
   TCP ≥ 2 cm above the table; with the search 3 failed). On 30 + 30 held-out scenes it raised top-10
   from 98.7 / 94.0 % to 99.3 / 96.3 % (seen / unseen) for ~40 ms (docs/results.md).
-* **A level line search and an upright prior, on for the diffusion composition** (``level_steps_deg``,
-  ``upright_tolerance`` 0.05): turns about each grasp's x axis towards a horizontal closing axis, after
-  the yaw search, and lets the level and pitch searches keep the most upright turn within 0.05 of the
-  best evaluator score. The evaluator's labels are lift-and-hold; they do not see an object swing in
-  the hand while it is carried. In pick-n-place oracle rollouts (unseen, 60 episodes) every failure
-  of the composition came after a successful lift: failed places had swung 13–15° in the hand during
-  the lift (successful ones 4–5°) and their closing axes tilted |c_z| 0.15–0.23 (0.09–0.12; the
-  analytic sampler's 0). With the search 51 → 58 of 60 (the analytic sampler 60); top-10 on 30 + 30
-  held-out scenes 99.3 / 97.7 → 99.3 / 98.0 % (docs/results.md).
+* **A level line search with an upright prior, on for the diffusion composition** (``level_steps_deg``,
+  ``level_tolerance`` 0.05): turns about each grasp's x axis towards a horizontal closing axis, after
+  the yaw search, and keeps the most-turned feasible turn within 0.05 of the best evaluator score. The
+  evaluator's labels are lift-and-hold; they do not see an object swing in the hand while it is
+  carried. In pick-n-place oracle rollouts (unseen, 60 episodes) every failure of the composition
+  came after a successful lift: failed places had swung 13–15° in the hand during the lift
+  (successful ones 4–5°) and their closing axes tilted |c_z| 0.15–0.23 (0.09–0.12; the analytic
+  sampler's 0). With the search 51 → 57 of 60 (the analytic sampler 60), unseen pick planning steps
+  1.013 → 1.008 over 375 episodes (docs/results.md). The same tolerance on the pitch search
+  (``pitch_tolerance``) gained nothing more and lost a pick, so it stays 0 there.
 * **Infeasible children die** (fitness −∞): refinement never returns a grasp that violates a constraint.
 * **A child must be fitter by ``min_gain``** to replace its parent: the evaluator's score of one pose
   varies by a few hundredths with the crop's point subset, and without a margin the GA would climb
@@ -144,12 +145,14 @@ class GeneticRefiner:
             then lands off its target or tilted (pick-n-place oracle rollouts, docs/results.md; the
             analytic sampler's grasps always close horizontally). Empty (the class default): off; the
             ``diffusion`` composition turns it on (``grasp_models.registry.OWN_REFINER``).
-        upright_tolerance: how the level and pitch searches keep a turn. 0 (the class default): the
-            fittest feasible turn, if fitter by ``min_gain`` (the searches then only follow the
-            evaluator). > 0: the largest feasible turn whose fitness is within this much of the best of
-            the individual and its turns — an explicit prior for upright grasps (vertical approach,
-            level closing) that the evaluator's lift-and-hold labels cannot supply, traded for at most
-            this much evaluator score. The ``diffusion`` composition uses 0.05.
+        level_tolerance, pitch_tolerance: how the level and the pitch search keep a turn. 0 (the class
+            default): the fittest feasible turn, if fitter by ``min_gain`` (the search then only follows
+            the evaluator). > 0: the largest feasible turn whose fitness is within this much of the best
+            of the individual and its turns — an explicit prior for a level closing axis (or a vertical
+            approach) that the evaluator's lift-and-hold labels cannot supply, traded for at most this
+            much evaluator score. The ``diffusion`` composition uses ``level_tolerance`` 0.05 and keeps
+            the pitch search on the evaluator (``pitch_tolerance`` 0.05 as well cost a pick on the unseen
+            cases and gained nothing in pick-n-place; docs/results.md).
     """
 
     population: int = 64
@@ -167,13 +170,16 @@ class GeneticRefiner:
     yaw_steps_deg: tuple[float, ...] = ()
     pitch_steps_deg: tuple[float, ...] = ()
     level_steps_deg: tuple[float, ...] = ()
-    upright_tolerance: float = 0.0
+    level_tolerance: float = 0.0
+    pitch_tolerance: float = 0.0
 
     def __post_init__(self) -> None:
         if self.population < 2 or self.generations < 0:
             raise ValueError(f"population must be ≥ 2 and generations ≥ 0, got {self.population}, {self.generations}")
-        if not (np.isfinite(self.upright_tolerance) and self.upright_tolerance >= 0.0):
-            raise ValueError(f"upright_tolerance must be a finite number ≥ 0, got {self.upright_tolerance}")
+        for name in ("level_tolerance", "pitch_tolerance"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number ≥ 0, got {value}")
 
     def refine(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, pos: np.ndarray, rot: np.ndarray,
                width: np.ndarray, score: np.ndarray, rng: np.random.Generator):
@@ -281,7 +287,8 @@ class GeneticRefiner:
         v = down[None] - (c @ down)[:, None] * c          # the most vertical approach ⊥ the closing axis
         v /= np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)
         phi = np.arctan2(np.einsum("ij,ij->i", np.cross(a, v), c), np.einsum("ij,ij->i", a, v))
-        self._turn_towards(fitness, constraints, cloud, c, phi, self.pitch_steps_deg, pos, rot, width, score, stats)
+        self._turn_towards(fitness, constraints, cloud, c, phi, self.pitch_steps_deg, self.pitch_tolerance, pos, rot,
+                           width, score, stats)
 
     def _level_search(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, pos: np.ndarray,
                       rot: np.ndarray, width: np.ndarray, score: np.ndarray, stats: dict) -> None:
@@ -292,14 +299,15 @@ class GeneticRefiner:
         # Turning by φ about x moves c to c cos φ + (x × c) sin φ, and x × c = a (right-handed frame):
         # level when c_z cos φ + a_z sin φ = 0; the smaller of the two solutions.
         phi = np.arctan(-c[:, 2] / np.where(np.abs(a[:, 2]) > 1e-9, a[:, 2], 1e-9))
-        self._turn_towards(fitness, constraints, cloud, x, phi, self.level_steps_deg, pos, rot, width, score, stats)
+        self._turn_towards(fitness, constraints, cloud, x, phi, self.level_steps_deg, self.level_tolerance, pos, rot,
+                           width, score, stats)
 
     def _turn_towards(self, fitness, constraints: GraspConstraints, cloud: np.ndarray, axis: np.ndarray,
-                      phi: np.ndarray, steps_deg: tuple[float, ...], pos: np.ndarray, rot: np.ndarray,
-                      width: np.ndarray, score: np.ndarray, stats: dict) -> None:
+                      phi: np.ndarray, steps_deg: tuple[float, ...], tolerance: float, pos: np.ndarray,
+                      rot: np.ndarray, width: np.ndarray, score: np.ndarray, stats: dict) -> None:
         """A turn line search: each individual tried turned about its ``axis`` (n, 3, world, through the
         TCP) by each step (degrees) in the direction of ``phi`` (n, rad, the turn to the target pose),
-        never past ``phi``. With ``upright_tolerance`` 0 the fittest feasible turn replaces the individual
+        never past ``phi``. With ``tolerance`` 0 the fittest feasible turn replaces the individual
         when fitter by ``min_gain``; with a tolerance, the largest feasible turn whose fitness is within
         it of the best of the individual and its turns (the individual itself being a turn of 0)."""
         n = len(pos)
@@ -308,14 +316,14 @@ class GeneticRefiner:
         turns = Rotation.from_rotvec((turn[:, :, None] * axis[None]).reshape(-1, 3)).as_matrix()
         cr = turns @ np.tile(rot, (len(steps), 1, 1))
         cp = np.tile(pos, (len(steps), 1))
-        if self.upright_tolerance <= 0.0:
+        if tolerance <= 0.0:
             self._keep_fittest(fitness, constraints, cloud, cp, cr, np.ones(len(cp), bool), pos, rot, width, score,
                                stats)
             return
         f = _children_fitness(fitness, constraints, cloud, cp, cr, np.tile(width, len(steps)),
                               np.ones(len(cp), bool), stats).reshape(len(steps), n)
         best = np.maximum(score, f.max(axis=0))
-        amount = np.where(f >= best[None] - self.upright_tolerance, np.abs(turn), -1.0)   # (S, n)
+        amount = np.where(f >= best[None] - tolerance, np.abs(turn), -1.0)   # (S, n)
         pick = np.argmax(amount, axis=0)
         win = amount[pick, np.arange(n)] > 1e-6
         idx = np.flatnonzero(win)

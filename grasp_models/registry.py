@@ -31,16 +31,16 @@ RESAMPLE_BELOW = {"diffusion-raw": 0.7, "diffusion-lang": 0.7}  # evaluator-guid
 # pairing; grasp_models/evaluator/checkpoint.py), else the shared evaluator_v2.
 OWN_EVALUATOR = {"diffusion-raw": "DIFFUSION_V2_EVALUATOR"}
 # GeneticRefiner arguments a base's composition uses unless ``refiner=`` says otherwise: the diffusion
-# composition turns each grasp about its approach (``yaw_steps_deg``), then towards a level closing axis
-# (``level_steps_deg``) and towards a vertical approach (``pitch_steps_deg``), keeping the most upright turn
-# within ``upright_tolerance`` of the best evaluator score, before the depth search. Yaw + pitch: unseen oracle
-# pick rollouts, 375 paired episodes, 1.037 → 1.019 planning steps (the analytic sampler 1.016). Level +
-# tolerance (2026-12-20): pick-n-place unseen oracle, 60 episodes, 51 → 58 successes (the analytic sampler
-# 60: tilted closing lines let a carried object swing and land off target); pick unseen 375 episodes 1.013 →
-# 1.005 steps with 1 failure (a slip); docs/results.md. The other compositions keep the plain refiner
-# their figures were measured with.
+# composition turns each grasp about its approach (``yaw_steps_deg``), then towards a level closing axis,
+# keeping the most-turned turn within ``level_tolerance`` of the best evaluator score (``level_steps_deg``),
+# then towards a vertical approach about its closing axis (``pitch_steps_deg``), before the depth search.
+# Yaw + pitch: unseen oracle pick rollouts, 375 paired episodes, 1.037 → 1.019 planning steps. Level
+# (2026-12-20): pick-n-place unseen oracle, 60 episodes, 51 → 57 successes (the analytic sampler 60:
+# tilted closing lines let a carried object swing); pick unseen 375 episodes 100 % at 1.013 → 1.008 steps
+# (the analytic sampler 1.016); docs/results.md. The other compositions keep the plain refiner their
+# figures were measured with.
 OWN_REFINER = {"diffusion-raw": {"yaw_steps_deg": (-45.0, -22.5, 22.5, 45.0), "level_steps_deg": (5.0, 10.0, 15.0),
-                                 "pitch_steps_deg": (10.0, 20.0, 30.0), "upright_tolerance": 0.05}}
+                                 "pitch_steps_deg": (10.0, 20.0, 30.0), "level_tolerance": 0.05}}
 MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no grasp (best 8 always kept)
 # The proposer of the CLI, the Table-4 matrix and the default job: the composed diffusion proposer. Since
 # 2026-12-18 it is ahead of or level with (within noise) every other shipped proposer in the oracle pick rollouts (same code,
@@ -49,8 +49,9 @@ MIN_SCORE = 0.3  # evaluator score below which the composed proposers offer no g
 # it (seen 98.7 % / 1.84 vs 96.0 % / 2.13 with analytic proposals; docs/results.md). Since the later
 # 2026-12-18 switch to diffusion_v2 + evaluator_v4 and the yaw and pitch searches it is level or ahead on
 # the planning steps too (seen 1.83 vs the analytic 1.93; unseen, 375 paired episodes: 1.019 vs 1.016,
-# Wilcoxon p = 0.80, 7 retries vs 6) and ahead in seen success (99.3 % vs 96.7 %). It costs ~2-3x the
-# analytic sampler's time per call.
+# Wilcoxon p = 0.80, 7 retries vs 6) and ahead in seen success (99.3 % vs 96.7 %). With the level search
+# (2026-12-20): pick unseen 100 % / 1.008 vs 1.016, seen 99.3 % / 1.83 vs 96.7 % / 1.93; pick-n-place seen
+# 79.2 % vs 73.3 %, unseen 57 vs 60 of 60. It costs ~3x the analytic sampler's time per call.
 DEFAULT_PROPOSER = "diffusion"
 
 

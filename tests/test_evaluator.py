@@ -329,21 +329,26 @@ def test_pitch_search_turns_a_tilted_grasp_towards_vertical_about_its_closing_ax
     np.testing.assert_array_equal(r3, rot)
     np.testing.assert_array_equal(p3, pos)
     assert stats3["accepted"] == 0
+    # With pitch_tolerance, a flat fitness still turns it as far towards vertical as is feasible.
+    flat = lambda p, r, w_: np.zeros(len(p))
+    _, r4, _, _, stats4 = GeneticRefiner(**kw, pitch_steps_deg=(10.0, 20.0, 30.0), pitch_tolerance=0.05).refine(
+        flat, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(), flat(pos, rot, w), np.random.default_rng(0))
+    assert stats4["accepted"] == 2 and np.all(r4[:, 2, 2] < r0[2, 2] - 0.05)
 
 
 def test_level_search_levels_the_closing_axis_and_the_tolerance_prefers_the_larger_turn(scene):
     """The level search (off by default) turns a grasp whose closing axis is tilted about its own x axis
     through its TCP: same TCP, same x axis, a more horizontal closing axis that never overshoots level,
-    feasible. With ``upright_tolerance`` 0 it only follows the fitness; with a tolerance it keeps the
+    feasible. With ``level_tolerance`` 0 it only follows the fitness; with a tolerance it keeps the
     largest feasible turn whose fitness is within the tolerance of the best."""
     from scipy.spatial.transform import Rotation
 
     c = GraspConstraints()
-    assert GeneticRefiner().level_steps_deg == () and GeneticRefiner().upright_tolerance == 0.0
-    with pytest.raises(ValueError, match="upright_tolerance"):
-        GeneticRefiner(upright_tolerance=float("nan"))
-    with pytest.raises(ValueError, match="upright_tolerance"):
-        GeneticRefiner(upright_tolerance=-0.1)
+    assert GeneticRefiner().level_steps_deg == () and GeneticRefiner().level_tolerance == 0.0 == GeneticRefiner().pitch_tolerance
+    with pytest.raises(ValueError, match="level_tolerance"):
+        GeneticRefiner(level_tolerance=float("nan"))
+    with pytest.raises(ValueError, match="pitch_tolerance"):
+        GeneticRefiner(pitch_tolerance=-0.1)
     good = _good(scene)
     # Tilt feasible labelled grasps' closing axes by 20° about their x axes and keep one that stays feasible.
     tilt = Rotation.from_euler("x", 20.0, degrees=True).as_matrix()
@@ -374,7 +379,7 @@ def test_level_search_levels_the_closing_axis_and_the_tolerance_prefers_the_larg
         flat, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(), flat(pos, rot, w), np.random.default_rng(0))
     np.testing.assert_array_equal(r3, rot)
     assert s3["accepted"] == 0
-    tol = GeneticRefiner(**kw, level_steps_deg=(5.0, 10.0), upright_tolerance=0.05)
+    tol = GeneticRefiner(**kw, level_steps_deg=(5.0, 10.0), level_tolerance=0.05)
     _, r4, _, _, s4 = tol.refine(flat, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(), flat(pos, rot, w),
                                  np.random.default_rng(0))
     angle = np.rad2deg(np.arccos(np.clip(np.einsum("ij,j->i", r4[:, :, 1], r0[:, 1]), -1, 1)))
@@ -429,9 +434,10 @@ def test_registry_names():
     assert not make_proposer("diffusion", num_grasps=8, evaluator=DEFAULT_CHECKPOINT).evaluator.config["contact"]
     # the refiner: diffusion's yaw, level and pitch searches on (OWN_REFINER), others plain; refiner= is laid over it
     assert d.refiner.pitch_steps_deg == (10.0, 20.0, 30.0) and d.refiner.yaw_steps_deg == (-45.0, -22.5, 22.5, 45.0)
-    assert d.refiner.level_steps_deg == (5.0, 10.0, 15.0) and d.refiner.upright_tolerance == 0.05
+    assert d.refiner.level_steps_deg == (5.0, 10.0, 15.0) and d.refiner.level_tolerance == 0.05
+    assert d.refiner.pitch_tolerance == 0.0
     assert a.refiner.pitch_steps_deg == () and a.refiner.yaw_steps_deg == () and a.refiner.level_steps_deg == ()
-    assert a.refiner.upright_tolerance == 0.0
+    assert a.refiner.level_tolerance == 0.0
     g5 = make_proposer("diffusion", num_grasps=8, refiner={"generations": 5}).refiner
     assert g5.generations == 5 and g5.pitch_steps_deg == (10.0, 20.0, 30.0)
     off = make_proposer("diffusion", num_grasps=8, refiner={"pitch_steps_deg": (), "yaw_steps_deg": ()}).refiner
