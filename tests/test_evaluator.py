@@ -372,7 +372,7 @@ def test_level_search_levels_the_closing_axis_and_the_tolerance_prefers_the_larg
     np.testing.assert_allclose(p2, pos, atol=1e-12)
     np.testing.assert_allclose(r2[:, :, 0], rot[:, :, 0], atol=1e-9)    # turned about the grasp x axis
     assert stats["accepted"] == 2 and np.all(np.abs(r2[:, 2, 1]) < abs(r0[2, 1]) - 0.05)
-    assert np.all(np.sign(r2[:, 2, 1]) * np.sign(r0[2, 1]) >= 0) or np.allclose(r2[:, 2, 1], 0, atol=1e-9)
+    assert np.all(r2[:, 2, 1] * r0[2, 1] >= -1e-12)                     # never past level
     # A flat fitness: tolerance 0 keeps the grasp (no gain), tolerance 0.05 turns it as far as allowed.
     flat = lambda p, r, w_: np.zeros(len(p))
     _, r3, _, _, s3 = GeneticRefiner(**kw, level_steps_deg=(5.0, 10.0)).refine(
@@ -380,10 +380,11 @@ def test_level_search_levels_the_closing_axis_and_the_tolerance_prefers_the_larg
     np.testing.assert_array_equal(r3, rot)
     assert s3["accepted"] == 0
     tol = GeneticRefiner(**kw, level_steps_deg=(5.0, 10.0), level_tolerance=0.05)
-    _, r4, _, _, s4 = tol.refine(flat, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(), flat(pos, rot, w),
-                                 np.random.default_rng(0))
+    p4, r4, w4, _, s4 = tol.refine(flat, c, scene["cloud"], pos.copy(), rot.copy(), w.copy(), flat(pos, rot, w),
+                                   np.random.default_rng(0))
     angle = np.rad2deg(np.arccos(np.clip(np.einsum("ij,j->i", r4[:, :, 1], r0[:, 1]), -1, 1)))
-    assert s4["accepted"] == 2 and c.check(scene["cloud"], p2, r4, w2).passed.all()
+    assert s4["accepted"] == 2 and c.check(scene["cloud"], p4, r4, w4).passed.all()
+    np.testing.assert_allclose(p4, pos, atol=1e-12)
     np.testing.assert_allclose(angle, 10.0, atol=1e-6)                 # the larger of the two steps
     # A fitness that falls 0.04 per 5° of turn: tolerance 0.05 allows the 5° step only.
     drop = lambda p, r, w_: -0.008 * np.rad2deg(np.arccos(np.clip(r[:, :, 1] @ r0[:, 1], -1, 1)))
