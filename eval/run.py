@@ -90,7 +90,12 @@ def run_eval(args: EvalConfig, code: dict[str, Any] | None = None) -> dict[str, 
             "provenance": provenance}
     if args.cases_dir is not None:  # (absent for the shipped cases: older results dirs resume unchanged)
         meta["cases_dir"] = str(Path(args.cases_dir).resolve())
-    meta = log.check_or_write_meta(meta, ignore=("provenance",))
+    # runs may grow on a resume: run r of a case has seed ``seed + r`` whatever the total, so a 3-run dir
+    # resumed with --runs 15 adds runs 3..14 (and a 15-run dir read with --runs 3 summarises its first 3).
+    meta = log.check_or_write_meta(meta, ignore=("provenance", "runs"))
+    if args.episodes is None and args.runs > meta.get("runs", 0):
+        meta["runs"] = args.runs
+        log.write_meta(meta)
     done = log.done_keys()
     if done:
         check_resumable(meta.get("provenance"), provenance, out)

@@ -233,11 +233,12 @@ PLAIN_REFINER = GeneticRefiner(
     mutation_width_sigma=0.003, mutation_depth_sigma=0.006, max_shift=0.015, max_turn_deg=20.0,
     mate_distance=0.03, min_gain=0.02, depth_steps=(0.004, 0.008, 0.012), yaw_steps_deg=(), pitch_steps_deg=(),
     level_steps_deg=(), level_tolerance=0.0, pitch_tolerance=0.0)
-# The diffusion composition turns each grasp about its approach, then towards a level closing axis
-# (keeping the most-turned turn within level_tolerance of the best score), then towards a vertical
-# approach, before the depth search.
-DIFFUSION_REFINER = replace(PLAIN_REFINER, yaw_steps_deg=(-45.0, -22.5, 22.5, 45.0), level_steps_deg=(5.0, 10.0, 15.0),
-                            pitch_steps_deg=(10.0, 20.0, 30.0), level_tolerance=0.05)
+# The diffusion composition turns each grasp about its approach, then towards a vertical approach,
+# before the depth search. The level search (level_steps_deg, level_tolerance) stays available through
+# --set; it is off because it showed no benefit on the val split (docs/results.md, "Defaults
+# re-decided on the validation split").
+DIFFUSION_REFINER = replace(PLAIN_REFINER, yaw_steps_deg=(-45.0, -22.5, 22.5, 45.0),
+                            pitch_steps_deg=(10.0, 20.0, 30.0))
 
 # The composition as the analytic and LieGrasPFormer bases ship it (their bases cannot be aimed at
 # objects, so no resampling); the diffusion bases add resampling and their own refiner.
@@ -253,7 +254,7 @@ def _preset(name: str, summary: str, stage: Stage, threads: int | None = 1) -> P
 
 PRESETS: dict[str, Preset] = {p.name: p for p in (
     _preset("diffusion", "diffusion samples → constraint filter → evaluator (v4) → resampling of weak objects → "
-            "genetic refinement (yaw, level, pitch, depth searches) → score floor → object-balanced NMS",
+            "genetic refinement (yaw, pitch, depth searches) → score floor → object-balanced NMS",
             replace(EVALUATED, base=DIFFUSION_SAMPLER, evaluator="evaluator_v4.pt", refiner=DIFFUSION_REFINER,
                     resample_below=0.7)),
     _preset("diffusion-raw", "the diffusion model alone (diffusion_v2), ranked by its own quality head",

@@ -56,6 +56,14 @@ def test_killed_run_resumes_without_losing_or_repeating_episodes(tmp_path):
     assert summary["episodes"] == 3 and "pick_seen_00" in summary["cases"]
     assert "overall" in done.stdout and "success [95% CI]" in done.stdout
     assert summary["successes"] == sum(r["success"] for r in recs)
+    # more runs per case later (3 → 4, as a 3-run Table 4 grows to 15): only the new run is added
+    more = subprocess.run(cmd[:-4] + ["--runs", "4", "--out", str(out)], capture_output=True, text=True,
+                          timeout=600, check=False)
+    assert more.returncode == 0, more.stderr[-2000:]
+    grown = _records(out)
+    assert grown[:3] == recs and [r["key"] for r in grown[3:]] == ["pick_seen_00/run03"]
+    assert json.loads((out / "meta.json").read_text())["runs"] == 4
+    assert json.loads((out / "summary.json").read_text())["episodes"] == 4
 
 
 def test_resume_with_other_settings_is_refused(tmp_path):
