@@ -18,10 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from graspenvs.cases import SPLITS
+
 FIELDS = ("positions", "quats_wxyz", "widths", "scores", "object_ids")
 
 
-def dump(out: Path, proposers: list[str], seeds: list[int]) -> None:
+def dump(out: Path, proposers: list[str], seeds: list[int], splits: list[str]) -> None:
     import gymnasium as gym
     import torch
 
@@ -32,7 +34,7 @@ def dump(out: Path, proposers: list[str], seeds: list[int]) -> None:
     torch.set_num_threads(1)
     props = {n: make_proposer(n, num_grasps=64) for n in proposers}
     arrays: dict[str, np.ndarray] = {}
-    for split in ("seen", "unseen"):
+    for split in splits:
         env = gym.make(ENV_IDS["pick"], split=split, num_objects=OBJECTS_PER_SCENE["pick", split])
         for seed in seeds:
             obs, _ = env.reset(seed=seed)
@@ -46,7 +48,7 @@ def dump(out: Path, proposers: list[str], seeds: list[int]) -> None:
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{os.environ.get('GRASPENVS_BENCH_LABEL', 'proposals')}.npz"
     np.savez(path, **arrays)
-    print(f"{len(arrays)} arrays ({len(proposers)} proposers × {2 * len(seeds)} scenes) → {path}")
+    print(f"{len(arrays)} arrays ({len(proposers)} proposers × {len(splits) * len(seeds)} scenes) → {path}")
 
 
 def compare(a_path: str, b_path: str) -> int:
@@ -63,11 +65,13 @@ def main() -> None:
     ap.add_argument("--out", default="results/proposals", help="folder for the .npz")
     ap.add_argument("--proposers", nargs="+", default=["diffusion", "diffusion-raw", "antipodal+eval", "antipodal"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[11, 12, 13], help="scene seeds per split")
+    ap.add_argument("--splits", nargs="+", default=["val"], choices=SPLITS,
+                    help="object splits of the fresh scenes (val: the tuning split; seen / unseen are test sets)")
     ap.add_argument("--compare", nargs=2, metavar=("A.npz", "B.npz"), help="compare two dumps instead")
     args = ap.parse_args()
     if args.compare:
         sys.exit(compare(*args.compare))
-    dump(Path(args.out), args.proposers, args.seeds)
+    dump(Path(args.out), args.proposers, args.seeds, args.splits)
 
 
 if __name__ == "__main__":

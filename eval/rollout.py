@@ -146,8 +146,10 @@ def _components(cfg: dict[str, Any]):
     if _CACHE.get("key") != key:
         import graspenvs  # noqa: F401  (registers the env ids)
         from grasp_models.registry import make_place_proposer, make_proposer
+        from graspenvs.threads import limit_blas_threads
         from policies import make_policy
 
+        limit_blas_threads(1)  # one worker per core (graspenvs.threads)
         if "env" in _CACHE:
             _CACHE["env"].close()
         forget_loaded()  # the records list what this configuration's proposer and policy load

@@ -42,13 +42,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from grasp_models.constraints import GraspConstraints
 from grasp_models.genetic_refiner import GeneticRefiner
 from grasp_models.grasp_ops import grasp_nms, majority_object_ids
 from grasp_models.pointcloud import above_table, validate_points
 from graspenvs.grasp_set import GraspSet
+from graspenvs.threads import compute_threads
 
 if TYPE_CHECKING:
     from grasp_models.evaluator.model import GraspEvaluator
@@ -80,7 +80,8 @@ class EvaluatedProposer:
             K slots (:func:`~grasp_models.grasp_ops.grasp_nms`), so an instructed object with
             lower-scored grasps still gets proposals; False: plain NMS by score. Default (None): True,
             False for a language-conditioned base.
-        seed: seed of the default rng; threads: torch intra-op threads while scoring (None: leave).
+        seed: seed of the default rng; threads: torch intra-op and numpy BLAS threads while proposing
+            (None: leave them).
 
     A **language-conditioned base** (``base.uses_instruction``, e.g. ``diffusion-lang``) gets the
     instruction (``propose(..., instruction=)``) and reports each object's target probability
@@ -129,6 +130,11 @@ class EvaluatedProposer:
 
         ``last_stats`` afterwards holds the counts of each stage (base samples, feasible, returned).
         """
+        with compute_threads(self.threads):
+            return self._propose(points, normals, segmentation, rng, colors, instruction)
+
+    def _propose(self, points: np.ndarray, normals: np.ndarray | None, segmentation: np.ndarray | None,
+                 rng: np.random.Generator | None, colors: np.ndarray | None, instruction: str | None) -> GraspSet:
         pts = validate_points(points)
         rng = np.random.default_rng(self.seed) if rng is None else rng
         seg = None if segmentation is None else np.asarray(segmentation)
@@ -159,43 +165,37 @@ class EvaluatedProposer:
         if self.evaluator is not None and (len(pos) or resample):
             crop_seed = int(rng.integers(0, 2**63))
             extra = self.evaluator.cloud_features(cloud)
-            prev = torch.get_num_threads()
-            if self.threads is not None:
-                torch.set_num_threads(self.threads)
-            try:
-                def fitness(p, r, w):
-                    return self.evaluator.score(cloud, p, r, w, np.random.default_rng(crop_seed), extra)
 
-                score = fitness(pos, rot, width) if len(pos) else np.zeros(0)
-                if resample:
-                    weak = self._weak_objects(pts, seg, ids, score)
-                    if self.uses_instruction and len(weak):
-                        weak = weak[weight(weak) >= 0.5 * max(target.values(), default=0.0)]
-                    self.last_stats["resampled_objects"] = len(weak)
-                    if len(weak):
-                        g2 = self.base.propose(pts, normals=normals, segmentation=seg, rng=rng, colors=colors,
-                                               anchor_objects=weak, **lang)
-                        p2, r2, w2, _, i2 = feasible(g2)
-                        self.last_stats["resampled_feasible"] = len(p2)
-                        if len(p2):
-                            pos, rot = np.concatenate([pos, p2]), np.concatenate([rot, r2])
-                            width, score = np.concatenate([width, w2]), np.concatenate([score, fitness(p2, r2, w2)])
-                            ids = np.concatenate([ids, i2])
-                if self.refiner is not None and len(pos):
-                    # The population: the best-scored grasps, spread over the objects like the final NMS
-                    # (distance 0: nothing is a duplicate here), so weak objects' grasps get refined too.
-                    groups = ids if self.balance_objects and seg is not None else None
-                    top = grasp_nms(pos, rot, score * weight(ids), self.refiner.population, 0.0, 1.0, groups)
-                    rest = np.setdiff1d(np.arange(len(pos)), top)
-                    p2, r2, w2, s2, ga = self.refiner.refine(fitness, self.constraints, cloud, pos[top], rot[top],
-                                                         width[top], score[top], rng)
-                    pos, rot = np.concatenate([p2, pos[rest]]), np.concatenate([r2, rot[rest]])
-                    width, score = np.concatenate([w2, width[rest]]), np.concatenate([s2, score[rest]])
-                    ids = np.concatenate([majority_object_ids(pts, seg, p2, r2, w2), ids[rest]])
-                    self.last_stats.update(ga)
-            finally:
-                if self.threads is not None:
-                    torch.set_num_threads(prev)
+            def fitness(p, r, w):
+                return self.evaluator.score(cloud, p, r, w, np.random.default_rng(crop_seed), extra)
+
+            score = fitness(pos, rot, width) if len(pos) else np.zeros(0)
+            if resample:
+                weak = self._weak_objects(pts, seg, ids, score)
+                if self.uses_instruction and len(weak):
+                    weak = weak[weight(weak) >= 0.5 * max(target.values(), default=0.0)]
+                self.last_stats["resampled_objects"] = len(weak)
+                if len(weak):
+                    g2 = self.base.propose(pts, normals=normals, segmentation=seg, rng=rng, colors=colors,
+                                           anchor_objects=weak, **lang)
+                    p2, r2, w2, _, i2 = feasible(g2)
+                    self.last_stats["resampled_feasible"] = len(p2)
+                    if len(p2):
+                        pos, rot = np.concatenate([pos, p2]), np.concatenate([rot, r2])
+                        width, score = np.concatenate([width, w2]), np.concatenate([score, fitness(p2, r2, w2)])
+                        ids = np.concatenate([ids, i2])
+            if self.refiner is not None and len(pos):
+                # The population: the best-scored grasps, spread over the objects like the final NMS
+                # (distance 0: nothing is a duplicate here), so weak objects' grasps get refined too.
+                groups = ids if self.balance_objects and seg is not None else None
+                top = grasp_nms(pos, rot, score * weight(ids), self.refiner.population, 0.0, 1.0, groups)
+                rest = np.setdiff1d(np.arange(len(pos)), top)
+                p2, r2, w2, s2, ga = self.refiner.refine(fitness, self.constraints, cloud, pos[top], rot[top],
+                                                     width[top], score[top], rng)
+                pos, rot = np.concatenate([p2, pos[rest]]), np.concatenate([r2, rot[rest]])
+                width, score = np.concatenate([w2, width[rest]]), np.concatenate([s2, score[rest]])
+                ids = np.concatenate([majority_object_ids(pts, seg, p2, r2, w2), ids[rest]])
+                self.last_stats.update(ga)
         if self.min_score is not None and self.evaluator is not None and len(score) > self.min_keep:
             keep = score >= min(self.min_score, np.sort(score)[-self.min_keep])
             pos, rot, width, score, ids = pos[keep], rot[keep], width[keep], score[keep], ids[keep]

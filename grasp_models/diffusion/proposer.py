@@ -49,6 +49,7 @@ from grasp_models.pointcloud import above_table, validate_point_attributes, vali
 from graspenvs.grasp_primitive import WORKSPACE_HIGH, WORKSPACE_LOW
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
 from graspenvs.table import TABLE_Z
+from graspenvs.threads import compute_threads
 
 FILTER_CHUNK = 64    # candidates per dense collision test
 FILTER_SURPLUS = 2   # stop testing once this many × num_grasps candidates passed
@@ -95,7 +96,7 @@ class DiffusionProposer:
         guidance: negative-prompt guidance weight w of a language-conditioned checkpoint (0: none;
             LGrasp6D's range is 0.2–0.5); ignored by an unconditioned one.
         seed: seed of the default rng (used when ``propose`` gets none).
-        threads: torch intra-op threads while proposing (None leaves torch's setting alone); 1 by
+        threads: torch intra-op and numpy BLAS threads while proposing (None leaves them alone); 1 by
             default: rollouts run one simulator per worker process, and more threads oversubscribe the cores.
     """
 
@@ -212,16 +213,10 @@ class DiffusionProposer:
                 w = w / np.bincount(inv, weights=w)[inv]
             return obj[rng.choice(len(obj), size=min(m, len(obj)), replace=False, p=w / w.sum())]
 
-        prev = torch.get_num_threads()
-        if self.threads is not None:
-            torch.set_num_threads(self.threads)
         text = ({k: torch.from_numpy(v)[None] for k, v in text_inputs(mp, instruction, point_object).items()}
                 if self.uses_instruction else None)
-        try:
+        with compute_threads(self.threads):
             out = self.model.sample(x, nbrs, torch_seed, choose, text=text, guidance=self.guidance)
-        finally:
-            if self.threads is not None:
-                torch.set_num_threads(prev)
         rot, off, width = decode_grasps(out["grasps"])
         anchors = out["anchors"].numpy()
         rot = rot.double().numpy()
@@ -229,7 +224,8 @@ class DiffusionProposer:
         width = np.clip(width.double().numpy(), 0.01, PANDA_MAX_WIDTH)
         score = out["quality"].double().numpy()
         fallback = self.open_fallback == "always" or (self.open_fallback == "focused" and anchor_objects is not None)
-        keep, pos, width = self._filter(pts, pos, rot, width, score, open_fallback=fallback)
+        with compute_threads(self.threads):
+            keep, pos, width = self._filter(pts, pos, rot, width, score, open_fallback=fallback)
         rot, score = rot[keep], score[keep]
         if self.rescore and len(keep):
             # Score the refined grasps themselves (re-encoded), not the latents they were decoded from.

@@ -31,6 +31,7 @@ from grasp_models.liegrasp.checkpoint import DEFAULT_CHECKPOINT, load_liegrasp
 from grasp_models.liegrasp.model import grasp_poses
 from grasp_models.pointcloud import validate_point_attributes, validate_points
 from graspenvs.grasp_set import PANDA_MAX_WIDTH, GraspSet
+from graspenvs.threads import compute_threads
 
 APPROACH_OFFSETS = (0.02, 0.01, 0.0, -0.01, -0.02)  # m along the approach, deepest first
 REFINE_TOP = 128  # grasps (best quality, spread over the objects) that go through the approach refinement
@@ -52,7 +53,7 @@ class LieGraspProposer:
         min_width: m, floor of the predicted opening.
         nms_distance, nms_angle_deg: duplicate suppression; balance_objects: spread the K slots over
             the objects when a segmentation is given.
-        seed: seed of the default rng; threads: torch threads while proposing (None: leave).
+        seed: seed of the default rng; threads: torch and numpy BLAS threads while proposing (None: leave).
     """
 
     def __init__(self, checkpoint: str | Path | None = None, num_grasps: int = 64, *,
@@ -83,16 +84,9 @@ class LieGraspProposer:
         mp = sample_model_points(points, colors, rng, c["num_object_points"], c["num_table_points"])
         if mp is None:
             return None
-        prev = torch.get_num_threads()
-        if self.threads is not None:
-            torch.set_num_threads(self.threads)
-        try:
-            with torch.no_grad():
-                out = self.model(torch.from_numpy(mp.features())[None])
-                R, p = grasp_poses(out, torch.from_numpy(mp.centre).float()[None])
-        finally:
-            if self.threads is not None:
-                torch.set_num_threads(prev)
+        with compute_threads(self.threads), torch.no_grad():
+            out = self.model(torch.from_numpy(mp.features())[None])
+            R, p = grasp_poses(out, torch.from_numpy(mp.centre).float()[None])
         q = torch.sigmoid(out["quality_logit"])[0].double().numpy()
         w = np.clip(out["width"][0].double().numpy(), self.min_width, PANDA_MAX_WIDTH)
         return p[0].double().numpy(), R[0].double().numpy(), w, q
@@ -116,7 +110,8 @@ class LieGraspProposer:
         ids = majority_object_ids(pts, seg, pos, rot, width)
         top = grasp_nms(pos, rot, q, self.refine_top, 0.0, 1.0, ids if balance else None)
         pos, rot, width, q = pos[top], rot[top], width[top], q[top]
-        pos, keep = self.refine_approach(pts, pos, rot, width)
+        with compute_threads(self.threads):
+            pos, keep = self.refine_approach(pts, pos, rot, width)
         pos, rot, width, q = pos[keep], rot[keep], width[keep], q[keep]
         ids = majority_object_ids(pts, seg, pos, rot, width)
         sel = grasp_nms(pos, rot, q, self.num_grasps, self.nms_distance, self.nms_cos, ids if balance else None)

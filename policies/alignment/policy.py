@@ -13,6 +13,7 @@ from grasp_models.language.shape_grounding import grounded_observation
 from graspenvs.grasp_set import GraspSet
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposals import phase_region, proposal_features, sample_scene_points
+from graspenvs.threads import compute_threads
 from policies.alignment.checkpoint import load_checkpoint
 from policies.heuristic import FailedGraspMemory
 
@@ -73,16 +74,8 @@ class AlignmentPolicy:
         x = [torch.from_numpy(proposal_features(proposals))[None], torch.ones(1, len(proposals)),
              torch.from_numpy(points)[None], torch.from_numpy(point_mask)[None],
              torch.from_numpy(instruction)[None], torch.from_numpy(colour)[None]]
-        prev = torch.get_num_threads()
-        if self.threads is not None:
-            torch.set_num_threads(self.threads)
-        try:
-            with torch.no_grad():
-                out = self.net(*x)[0].double().numpy()
-        finally:
-            if self.threads is not None:
-                torch.set_num_threads(prev)
-        return out
+        with compute_threads(self.threads), torch.no_grad():
+            return self.net(*x)[0].double().numpy()
 
     def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
         phase = info.get("phase", "grasp")
