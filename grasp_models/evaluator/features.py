@@ -88,23 +88,32 @@ def grasp_crops(cloud: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
             lx, ly, lz = local_planes(pt, pos[sl], rot[sl])
             inside = ((lx >= CROP_LOW[0]) & (lx <= CROP_HIGH[0]) & (ly >= CROP_LOW[1]) & (ly <= CROP_HIGH[1])
                       & (lz >= CROP_LOW[2]) & (lz <= CROP_HIGH[2]))
-            half = 0.5 * w[sl, None]
-            between = inside & between_pads(lx, ly, lz, w[sl, None])
-            n_between = between.sum(1)
-            support[sl] = n_between
-            if contact:  # between-pad points take the first slots, the rest of the crop follows
-                rank = np.where(between, np.cumsum(between, axis=1),
-                                n_between[:, None] + np.cumsum(inside & ~between, axis=1))
-                contact_f[sl] = _contact_features(ly, lz, between, None if nrm is None else nrm[:, :3], rot[sl])
-            else:
-                rank = np.cumsum(inside, axis=1)
-            ci, pi = np.nonzero(inside & (rank <= m))
-            slot = rank[ci, pi] - 1
+            # The crop's (grasp, point) pairs, grasp-major and in the call's point order within a grasp;
+            # every further test and rank runs on them (a crop holds a small share of the cloud).
+            ci, pi = np.nonzero(inside)
             x, y, z = lx[ci, pi], ly[ci, pi], lz[ci, pi]
+            w_pair = w[sl][ci]
+            between = between_pads(x, y, z, w_pair)
+            c = len(lx)
+            n_between = np.bincount(ci[between], minlength=c)
+            support[sl] = n_between
+            start = np.cumsum(np.bincount(ci, minlength=c)) - np.bincount(ci, minlength=c)  # first pair per grasp
+            if contact:  # between-pad points take the first slots, the rest of the crop follows
+                nb = np.concatenate([[0], np.cumsum(between)])
+                no = np.concatenate([[0], np.cumsum(~between)])
+                j = np.arange(1, len(ci) + 1)
+                rank = np.where(between, nb[j] - nb[start[ci]], n_between[ci] + no[j] - no[start[ci]])
+                contact_f[sl] = _contact_features(c, ci[between], pi[between], y[between], z[between],
+                                                  None if nrm is None else nrm[:, :3], rot[sl])
+            else:
+                rank = np.arange(1, len(ci) + 1) - start[ci]
+            keep = rank <= m
+            ci, pi, x, y, z, between, w_pair = ci[keep], pi[keep], x[keep], y[keep], z[keep], between[keep], w_pair[keep]
+            slot = rank[keep] - 1
             gi = ci + s
-            f = np.stack([x, y, z, np.abs(y) - half[ci, 0]], 1) / LENGTH_SCALE
+            f = np.stack([x, y, z, np.abs(y) - 0.5 * w_pair], 1) / LENGTH_SCALE
             feats[gi, slot, :4] = f
-            feats[gi, slot, 4] = between[ci, pi]
+            feats[gi, slot, 4] = between
             feats[gi, slot, 5] = cloud[pi, 2] / LENGTH_SCALE
             if nrm is not None:
                 r = rot[gi].astype(np.float32)                                  # local normal = n R
@@ -121,17 +130,14 @@ def grasp_crops(cloud: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
     return feats, mask, grasp
 
 
-def _contact_features(ly: np.ndarray, lz: np.ndarray, between: np.ndarray, normals: np.ndarray | None,
-                      rot: np.ndarray) -> np.ndarray:
-    """(c, 8) ``CONTACT_FEATURES`` of c grasps from their (c, N) TCP-frame y / z planes, the (c, N)
-    between-the-pads mask, the (N, 3) world normals of the (permuted) cloud or None, and the (c, 3, 3)
-    rotations."""
-    c = len(between)
+def _contact_features(c: int, gi: np.ndarray, pi: np.ndarray, y: np.ndarray, z: np.ndarray,
+                      normals: np.ndarray | None, rot: np.ndarray) -> np.ndarray:
+    """(c, 8) ``CONTACT_FEATURES`` of c grasps from their between-the-pads (grasp, point) pairs — grasp
+    indices ``gi`` (ascending), point indices ``pi``, TCP-frame ``y`` / ``z`` — the (N, 3) world normals
+    of the (permuted) cloud or None, and the (c, 3, 3) rotations."""
     out = np.zeros((c, len(CONTACT_FEATURES)), np.float32)
-    gi, pi = np.nonzero(between)
     if len(gi) == 0:
         return out
-    y, z = ly[gi, pi], lz[gi, pi]
     side = (y < 0).astype(np.int64)                       # 0: the +y pad, 1: the −y pad
     key = 2 * gi + side
     ay = np.abs(y)

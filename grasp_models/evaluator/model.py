@@ -44,8 +44,9 @@ class GraspEvaluator(nn.Module):
         """Logits (B,) from crops (B, M, F_p), mask (B, M) bool and grasp features (B, F_g)."""
         h = self.point_mlp(points)
         m = mask.unsqueeze(-1)
-        mx = torch.where(m, h, torch.zeros_like(h)).amax(1)  # features are ≥ 0 after ReLU
-        mean = (h * m).sum(1) / m.sum(1).clamp(min=1)
+        hm = h * m  # empty slots → 0; features are ≥ 0 after ReLU, so 0 never wins the max
+        mx = hm.amax(1)
+        mean = hm.sum(1) / m.sum(1).clamp(min=1)
         return self.head(torch.cat([mx, mean, grasp], dim=1)).squeeze(-1)
 
     def cloud_features(self, cloud: np.ndarray) -> np.ndarray | None:
