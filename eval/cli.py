@@ -11,7 +11,7 @@ Examples::
     graspenvs-eval report results/pick_seen --out report/ # Markdown + PNG plots
     graspenvs-eval catalogue --split unseen               # the object catalogue
     graspenvs-eval proposers --show diffusion             # every knob of a proposer's preset
-    graspenvs-eval --proposer diffusion --set refiner.level_tolerance=0.1 --out results/tol  # one knob changed
+    graspenvs-eval --proposer diffusion --set refiner.pitch_tolerance=0.05 --out results/tol  # one knob changed
     graspenvs-eval make-cases --task place --out my_cases # settled benchmark cases into a new folder
 
 Without a command, the arguments are those of ``run``. Results stream to ``OUT/episodes.jsonl`` (one
@@ -137,7 +137,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                         "post-process; `graspenvs-eval proposers` lists them")
     p.add_argument("--set", dest="proposer_set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a knob of the proposer's preset (repeatable; KEY as `graspenvs-eval proposers "
-                        "--show NAME` prints it, VALUE as JSON), e.g. --set refiner.level_tolerance=0.1; recorded "
+                        "--show NAME` prints it, VALUE as JSON), e.g. --set refiner.pitch_tolerance=0.05; recorded "
                         "in meta.json (default: none, the preset as shipped)")
     p.add_argument("--runs", type=int, default=15, help="runs per benchmark case (A²: 15)")
     p.add_argument("--max-cases", type=int, default=None, help="evaluate only the first N cases (default: all)")

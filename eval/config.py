@@ -27,7 +27,7 @@ class EvalConfig:
     ``workers`` CPUs, else the cluster there; :func:`graspenvs.executor.make_executor`). ``policy`` and
     ``proposer`` are registry names or plug-ins (``"package.module:factory"`` or an entry-point name,
     :mod:`graspenvs.plugins`); a plug-in policy gets ``checkpoint`` if one is given. ``proposer_set``
-    overrides knobs of the proposer's preset (``{"refiner.level_tolerance": 0.1}``,
+    overrides knobs of the proposer's preset (``{"refiner.pitch_tolerance": 0.05}``,
     :func:`grasp_models.presets.apply_overrides`; built-in proposers only).
     Invalid settings raise ``ValueError`` naming the field.
     """

@@ -371,7 +371,7 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
     for item in items:
         key, sep, raw = item.partition("=")
         if not sep or not key:
-            raise ValueError(f"set: expected KEY=VALUE (VALUE as JSON, e.g. refiner.level_tolerance=0.1), got {item!r}")
+            raise ValueError(f"set: expected KEY=VALUE (VALUE as JSON, e.g. refiner.pitch_tolerance=0.05), got {item!r}")
         try:
             out[key] = json.loads(raw)
         except json.JSONDecodeError:

@@ -55,7 +55,7 @@ def make_proposer(name: str, overrides: Mapping[str, Any] | None = None, **kwarg
 
     For a built-in name, ``overrides`` and ``kwargs`` are knob overrides of its preset (dotted keys or
     nested dicts, e.g. ``make_proposer("diffusion", num_grasps=16, refiner={"generations": 5})`` or
-    ``make_proposer("diffusion", {"refiner.level_tolerance": 0.1})``; ``refiner=None`` /
+    ``make_proposer("diffusion", {"refiner.pitch_tolerance": 0.05})``; ``refiner=None`` /
     ``evaluator=None`` turn a stage off). A plug-in (import path or entry point) is called with
     ``kwargs`` and must return an object with ``propose``
     (:class:`~graspenvs.proposals.GraspProposer`), else ``TypeError``.
