@@ -43,7 +43,10 @@ from graspenvs.motion import gripper_action, min_jerk_path, straight_line
 RELEASE_DEPTH = 0.01       # m: the descent aims the object's lowest point this far below the target
 #                            surface, so that it ends on contact, not in the air, when the surface
 #                            or the in-hand estimate is a little off
-APPROACH_HEIGHT = 0.08     # m above the release point where the straight descent starts
+APPROACH_HEIGHT = 0.15     # m above the release point where the carry ends and the straight descent
+#                            starts: the carry is a joint-space move whose hand path is not straight, and
+#                            at 8 cm it could sweep a lying bottle or box beside the spot (often the
+#                            reference itself) out of place before the descent
 CONTACT_FORCE = 1.0        # N on the held object from anything but the fingers ⇒ stop and release
 DESCENT_SPACING = 0.01     # m between descent waypoints (one per 20 Hz control step: 0.2 m/s)
 SLOW_HEIGHT = 0.03         # m above the expected contact where the descent slows down ...

@@ -88,3 +88,24 @@ def test_camera_estimate_of_an_offset_grasp_matches_the_simulator_and_the_place_
     landed = 0.5 * (v.min(axis=0) + v.max(axis=0))
     assert terminated and info["success"], info["verdict"]
     assert np.linalg.norm(landed[:2] - REF_XY) < 0.015
+
+
+
+def test_the_carry_clears_a_lying_reference_beside_the_spot(env):
+    """The carry ends high enough above the spot that the hand does not sweep a lying bottle (the
+    reference, 11 cm from the spot) out of place: benchmark case pickplace_seen_04, its red block taken
+    by a grasp tilted 27° as proposed there, then placed near the green bottle."""
+    from graspenvs.cases import load_cases
+
+    case = next(c for c in load_cases("pickplace", "seen") if c.case_id == "pickplace_seen_04")
+    env.reset(seed=0, options={"scene": case})
+    base = env.unwrapped
+    _, _, _, _, info = env.step(np.array([0.0676, -0.1624, 0.0388, 0.0052, 0.9733, -0.2294, -0.0012, 0.0642],
+                                         dtype=np.float32))
+    assert info["phase"] == "place" and info["held_index"] == 8, info
+    bottle = case.reference_indices[0]
+    before = base.objects[bottle].pose.p[0].numpy().copy()
+    _, _, terminated, _, info = env.step(np.array([-0.2995, 0.1835, 0.0, *yaw_quat_wxyz(0.0), 0.0], dtype=np.float32))
+    moved = np.linalg.norm(base.objects[bottle].pose.p[0].numpy()[:2] - before[:2])
+    assert moved < 0.01, f"the bottle was pushed {moved:.3f} m"
+    assert terminated and info["success"], info["verdict"]
