@@ -46,6 +46,17 @@ def _slug(name: str) -> str:
     return name.replace(":", "-").replace("/", "-")
 
 
+def _cell_complete(cell: Path, task: str, split: str, runs: int, max_cases: int | None) -> bool:
+    """Whether a cell's results dir already holds every episode of ``runs`` runs per case (a cell
+    with fewer runs is resumed and grows: not complete)."""
+    from graspenvs.cases import load_cases
+
+    if not (cell / "summary.json").exists():
+        return False
+    cases = len(load_cases(task, split)[:max_cases])
+    return int(load_result_summary(cell).get("episodes", 0)) >= cases * runs
+
+
 def cells(tasks, splits, policies, proposers) -> list[tuple[str, str, str, str, str]]:
     """(task, split, policy, proposer, dir name) of every cell; place cells once per policy, always run
     with :data:`PLACE_CELL_PROPOSER` (unused in a place episode), so a later matrix with other
@@ -84,7 +95,8 @@ def matrix_command(a: argparse.Namespace) -> int:
     out = Path(a.out)
     todo = cells(a.tasks, a.splits, a.policies, a.proposers)
     code = code_provenance()  # one state of the code for every cell, even if the checkout moves on
-    complete_before = sum(1 for *_, name in todo if (out / name / "summary.json").exists())
+    complete_before = sum(1 for task, split, *_, name in todo
+                          if _cell_complete(out / name, task, split, a.runs, a.max_cases))
     t0 = time.perf_counter()
     for k, (task, split, policy, proposer, name) in enumerate(todo, 1):
         print(f"[matrix {k}/{len(todo)}] {name}  ({time.perf_counter() - t0:.0f} s so far)", file=sys.stderr)

@@ -135,3 +135,11 @@ def test_matrix_command_writes_every_cell_and_the_table(tmp_path):
     assert any("| place | a2 | place candidates |" in line for line in table)
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)  # resumes: nothing to run
     assert again.returncode == 0 and "0 to run" in again.stderr
+    assert "4 of 4 cells were complete before this invocation" in (out / "table4.md").read_text()
+    # a second run per case: every cell grows (the first runs kept), none counts as complete before
+    grow = [*cmd[: cmd.index("--runs")], "--runs", "2", *cmd[cmd.index("--runs") + 2:]]
+    grown = subprocess.run(grow, capture_output=True, text=True, timeout=600, check=False)
+    assert grown.returncode == 0, grown.stderr[-2000:]
+    assert [len(_records(out / name)) for name in ("pick_seen_a2_antipodal", "place_seen_random_place")] == [2, 2]
+    text = (out / "table4.md").read_text()
+    assert "- 2 runs per case" in text and "complete before this invocation" not in text
