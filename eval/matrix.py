@@ -98,18 +98,19 @@ def matrix_command(a: argparse.Namespace) -> int:
     complete_before = sum(1 for task, split, *_, name in todo
                           if _cell_complete(out / name, task, split, a.runs, a.max_cases))
     t0 = time.perf_counter()
+    summaries = []  # each over this invocation's episodes only (a cell holding more runs is cut to --runs)
     for k, (task, split, policy, proposer, name) in enumerate(todo, 1):
         print(f"[matrix {k}/{len(todo)}] {name}  ({time.perf_counter() - t0:.0f} s so far)", file=sys.stderr)
         try:
-            run_eval(EvalConfig(out=str(out / name), task=task, split=split, policy=policy, proposer=proposer,
+            summary = run_eval(EvalConfig(out=str(out / name), task=task, split=split, policy=policy, proposer=proposer,
                                 runs=a.runs, max_cases=a.max_cases, workers=a.workers,
                                 executor=a.executor, address=a.address,
                                 checkpoint=a.ppo_checkpoint if policy == "ppo" else None), code=code)
+            summaries.append({**summary, "result_dir": str(out / name)})
         except KeyboardInterrupt:
             print(f"\ninterrupted: finished cells and episodes are kept in {out}; re-run the same command "
                   "to resume", file=sys.stderr)
             return 130
-    summaries = [load_result_summary(out / name) for *_, name in todo]
     try:
         provenance_lines(summaries)
     except ValueError as e:

@@ -19,16 +19,21 @@ from policies.alignment.train import train
 
 @pytest.fixture(scope="module")
 def bc_dir(tmp_path_factory):
-    """Two pick scenes and one place scene of real BC data (seeds far from every other use)."""
+    """Two pick scenes, one place scene and one pick-n-place scene (both of its decisions) of real BC
+    data (seeds far from every other use)."""
     out = tmp_path_factory.mktemp("bc")
     grasp, place = make_proposer("antipodal"), make_place_proposer()
-    for task, env_id, seeds in (("pick", "graspenvs/ClutterPick-v0", (990001, 990002)),
-                                ("place", "graspenvs/ClutterPlace-v0", (990003,))):
-        env = gym.make(env_id, num_objects=6, camera_width=64, camera_height=64)
+    for task, env_id, seeds, kw in (("pick", "graspenvs/ClutterPick-v0", (990001, 990002), {"num_objects": 6}),
+                                    ("place", "graspenvs/ClutterPlace-v0", (990003,), {"num_objects": 6}),
+                                    ("pickplace", "graspenvs/ClutterPickPlace-v0", (990004,),
+                                     {"num_objects": 4, "place_objects": 4})):
+        env = gym.make(env_id, camera_width=64, camera_height=64, **kw)
         for s in seeds:
-            d = generate_scene(env, task, s, grasp, place, instructions=6)
-            assert d is not None
-            np.savez_compressed(out / f"{task}_{s:07d}.npz", **d)
+            files = generate_scene(env, task, s, grasp, place, instructions=6)
+            expected = {"pickplace-grasp", "pickplace-place"} if task == "pickplace" else {task}
+            assert set(files) == expected
+            for name, d in files.items():
+                np.savez_compressed(out / f"{name}_{s:07d}.npz", **d)
         env.close()
     return out
 
@@ -40,8 +45,14 @@ def test_bc_labels_are_the_oracles_choices(bc_dir):
         for pos, c in zip(d["positives"], d["choices"]):
             assert pos.any() and pos[c]  # the oracle's pick is one of the acceptable candidates
             assert d["proposals"][c, 8] == d["proposals"][pos, 8].max()  # ... its best-scored one
-        if str(d["task"]) == "place":
+        task = str(d["task"])
+        if task in ("place", "pickplace-place"):
             assert np.all(d["proposals"][:, 9] == 0)  # place candidates, not grasps
+        else:
+            assert np.all(d["proposals"][:, 9] == 1)
+        if task.startswith("pickplace"):  # each phase sees its own zone (place zone: y > 0.01 m)
+            y = np.median(d["points"][d["point_mask"] > 0.5, 1])
+            assert (y > 0.01) == (task == "pickplace-place")
 
 
 def test_training_loss_falls(bc_dir, tmp_path):
@@ -51,6 +62,17 @@ def test_training_loss_falls(bc_dir, tmp_path):
     assert log[-1]["train_loss"] < 0.8 * log[0]["train_loss"]
     _, cfg, meta = load_checkpoint(out)
     assert cfg["num_points"] == 64 and meta["steps"] == 40
+    # fine-tuning starts from the checkpoint's weights and config, not from random ones
+    _, log2 = train(bc_dir, tmp_path / "b.pt", steps=20, batch_size=8, lr=1e-3, log_every=10, val_every=1000,
+                   init=out)
+    assert log2[0]["train_loss"] < 0.8 * log[0]["train_loss"]
+    _, cfg2, meta2 = load_checkpoint(tmp_path / "b.pt")
+    assert cfg2["num_points"] == 64 and meta2["init"] == str(out)
+
+
+def test_unknown_shape_grounding_mode_is_refused():
+    with pytest.raises(ValueError, match="shape_grounding must be one of"):
+        AlignmentPolicy(shape_grounding="yes")
 
 
 def test_axes_from_quaternion_match_scipy():

@@ -143,3 +143,7 @@ def test_matrix_command_writes_every_cell_and_the_table(tmp_path):
     assert [len(_records(out / name)) for name in ("pick_seen_a2_antipodal", "place_seen_random_place")] == [2, 2]
     text = (out / "table4.md").read_text()
     assert "- 2 runs per case" in text and "complete before this invocation" not in text
+    # read back with fewer runs: the table holds each cell's first run only, not every record it keeps
+    fewer = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
+    assert fewer.returncode == 0, fewer.stderr[-2000:]
+    assert "- 1 runs per case, 4 cells, 4 episodes" in (out / "table4.md").read_text()

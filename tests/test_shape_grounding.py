@@ -119,6 +119,11 @@ def test_an_unknown_reference_keeps_the_colour_on_the_object_whose_shape_fits(tw
         out = sg.disambiguate_reference(text, obs, points, mask, colour)
         assert out[seg == fits, 1].mean() == pytest.approx(colour[seg == fits, 1].mean())   # kept
         assert out[seg == other, 1].mean() < 0.5 * colour[seg == other, 1].mean()            # lowered
+    # a seen label is left to the network, unless seen labels are asked for too
+    colour = colour_match(points[:, 3:], mask, "put it near the red block")
+    out = sg.disambiguate_reference("put it near the red block", obs, points, mask, colour, seen_labels=True)
+    assert out[seg == 0, 1].mean() == pytest.approx(colour[seg == 0, 1].mean())
+    assert out[seg == 1, 1].mean() < 0.5 * colour[seg == 1, 1].mean()
     # a seen label, a pick clause, a text without colour: unchanged
     for text in ("put it near the red block", "give me the red cube", "put it near the cube"):
         colour = colour_match(points[:, 3:], mask, text)

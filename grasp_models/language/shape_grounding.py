@@ -130,26 +130,30 @@ def reference_objects(text: str, obs: dict) -> tuple[np.ndarray, np.ndarray, lis
     return keep, xyz, objects
 
 
-def grounded_observation(text: str, obs: dict, points: np.ndarray, point_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def grounded_observation(text: str, obs: dict, points: np.ndarray, point_mask: np.ndarray,
+                         seen_labels: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """:func:`~grasp_models.language.grounding.grounded_text` for a policy that also has the env's full
-    camera cloud ``obs``: the colour match of an unseen, coloured place reference is kept on the object
-    whose shape fits its name (:func:`disambiguate_reference`)."""
+    camera cloud ``obs``: the colour match of a coloured place reference that is not a seen label (or
+    of any coloured place reference, ``seen_labels=True``) is kept on the object whose shape fits its
+    name (:func:`disambiguate_reference`)."""
     instruction, colour = grounded_text(text, points, point_mask)
-    return instruction, disambiguate_reference(text, obs, points, point_mask, colour)
+    return instruction, disambiguate_reference(text, obs, points, point_mask, colour, seen_labels)
 
 
 def disambiguate_reference(text: str, obs: dict, points: np.ndarray, point_mask: np.ndarray,
-                           colour: np.ndarray) -> np.ndarray:
+                           colour: np.ndarray, seen_labels: bool = False) -> np.ndarray:
     """``colour`` (M, 2) of the sampled ``points`` (M, 6) with the colour match kept on the object whose
-    shape fits an unseen, coloured place reference best (module doc, step 4); unchanged otherwise.
+    shape fits a coloured place reference best (module doc, step 4); unchanged otherwise.
 
     ``obs`` is the env's observation (``points``, ``rgb``, ``valid``: the full camera cloud).
+    ``seen_labels``: also for references that are seen labels ("the green banana" beside a green
+    block), whose nouns are seen categories of the shape classifier; False leaves those to the network.
     """
     place = parse_place_clause(text)
     if place is None or not colour.any():
         return colour
     reference = place[2]
-    if seen_projection().known_reference(reference):
+    if not seen_labels and seen_projection().known_reference(reference):
         return colour
     _, xyz, objects = reference_objects(text, obs)
     if len(objects) < 2:

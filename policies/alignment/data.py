@@ -14,11 +14,21 @@ oracle's pick (best-scored positive). Instructions with no positive candidate ar
 Pick scenes hold 6, 9, 12 or 15 objects (:data:`PICK_OBJECT_COUNTS`) so later, decluttered
 decision states are covered too.
 
+``--task pickplace`` labels both decisions of a pick-n-place episode with a **real grasp**: the first
+grasp-phase state (pick instructions over the grasp zone's objects, points of the grasp zone; file
+``pickplace-grasp_*.npz``), then the privileged oracle picks with ``--proposer``'s grasps until the
+place phase and the place-phase state is labelled (place instructions over the place zone's
+objects, points of the place zone, as the policy samples them; ``pickplace-place_*.npz``) — the
+busier place zone, seen from the pick-n-place cameras, with the object in a real grasp.
+
 One ``{task}_XXXXXXX.npz`` per scene (existing files are kept: a stopped run resumes), then
 ``summary_{task}.json``. The shipped checkpoint's data::
 
     python -m policies.alignment.data --task pick --scenes 700 --seed 700000 --out data/alignment
     python -m policies.alignment.data --task place --scenes 350 --seed 800000 --out data/alignment
+
+(seeds 700000 / 800000 here are the pick / place envs' fresh piles of seen objects; the validation
+cases with those seed bases are built from another catalogue, the seen objects plus the stand-ins.)
 """
 
 from __future__ import annotations
@@ -36,26 +46,35 @@ from graspenvs.executor import map_workers
 STORED_POINTS = 1024  # object points (above the table) kept per scene
 NUM_PROPOSALS = 64
 PICK_OBJECT_COUNTS = (6, 9, 12, 15)  # one env (~0.7 GB) per count and worker
-TASK_ENV = {task: ENV_IDS[task] for task in ("pick", "place")}  # the tasks with BC data
+TASK_ENV = {task: ENV_IDS[task] for task in ("pick", "place", "pickplace")}  # the tasks with BC data
 
 
-def _labels(task: str, base, proposals, rng: np.random.Generator, count: int):
-    """Sample ``count`` instructions for the current scene; (texts, positives (n, K) bool, choices (n,))."""
+def _labels(task: str, base, proposals, rng: np.random.Generator, count: int, phase: str = "grasp"):
+    """Sample ``count`` instructions for the current scene; (texts, positives (n, K) bool, choices (n,)).
+
+    Pick-n-place (``task="pickplace"``): ``phase`` "grasp" samples pick instructions over the grasp
+    zone's objects, "place" place instructions over the place zone's (the held object excluded)."""
     from graspenvs.language import make_pick_instruction, make_place_instruction
-    from graspenvs.tasks.placing import can_support
+    from graspenvs.tasks.placing import can_hold, can_support
     from policies.heuristic import OraclePolicy
     from policies.place import OraclePlacePolicy
 
     on_table = base.on_table()
+    held = getattr(base, "held", None)  # the place tasks hold an object; ClutterPick has none
+    if task == "pickplace":
+        grasp_zone = phase == "grasp"
+        on_table = [i for i in on_table if (i < base.n_grasp_zone) == grasp_zone and i != held]
+        task = "pick" if grasp_zone else "place"
     specs = [base.specs[i] for i in on_table]
+    fits = held is None or can_hold(base.specs[held])
     texts, positives, choices = [], [], []
-    for _ in range(count):
+    for _ in range(count if specs else 0):
         if task == "pick":
             ins = make_pick_instruction(rng, specs)
             fields = {"target_indices": [on_table[j] for j in ins.target_indices]}
             mask = OraclePolicy().preferred({}, proposals, fields)
         else:
-            ins = make_place_instruction(rng, specs, "seen", in_region_ok=[can_support(s) for s in specs])
+            ins = make_place_instruction(rng, specs, "seen", in_region_ok=[fits and can_support(s) for s in specs])
             fields = {"relation_region": ins.region, "reference_indices": [on_table[j] for j in ins.reference_indices]}
             mask = OraclePlacePolicy().preferred({}, proposals, fields)
         if not mask.any():
@@ -66,24 +85,67 @@ def _labels(task: str, base, proposals, rng: np.random.Generator, count: int):
     return texts, positives, choices
 
 
-def generate_scene(env, task: str, seed: int, grasp_proposer, place_proposer,
-                   instructions: int) -> dict[str, np.ndarray] | None:
-    """One scene's arrays (see the module docstring), or None when nothing could be labelled."""
+def _decision(env, task: str, name: str, seed: int, obs, info, rng, grasp_proposer, place_proposer,
+              instructions: int, region=None) -> dict[str, np.ndarray] | None:
+    """The labelled arrays of the env's current state (task name ``name`` in the file), or None."""
+    from grasp_models.grasp_ops import attribute_to_objects
     from graspenvs.proposals import proposal_features, propose_for_phase, sample_scene_points, top_scored
+
+    proposals = propose_for_phase(obs, info, grasp_proposer, place_proposer, rng, env.action_space)
+    if info.get("phase", "grasp") == "grasp" and task == "pickplace":
+        proposals = attribute_to_objects(obs, proposals)  # as the rollout does for grasps in a region
+    proposals = top_scored(proposals, NUM_PROPOSALS)
+    if len(proposals) == 0:
+        return None
+    texts, positives, choices = _labels(task, env.unwrapped, proposals, rng, instructions,
+                                        phase=info.get("phase", "grasp"))
+    if not texts:
+        return None
+    points, point_mask = sample_scene_points(obs, STORED_POINTS, rng, region=region)
+    return {"task": np.array(name), "seed": np.array(seed), "proposals": proposal_features(proposals),
+            "object_ids": proposals.object_ids, "points": points, "point_mask": point_mask,
+            "texts": np.array(texts), "positives": np.stack(positives), "choices": np.array(choices)}
+
+
+def generate_scene(env, task: str, seed: int, grasp_proposer, place_proposer,
+                   instructions: int) -> dict[str, dict[str, np.ndarray]]:
+    """One scene's arrays per file name prefix (see the module docstring); empty when nothing could
+    be labelled."""
+    from graspenvs.proposals import phase_region
 
     obs, info = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
-    proposals = top_scored(propose_for_phase(obs, info, grasp_proposer, place_proposer, rng, env.action_space),
-                           NUM_PROPOSALS)
-    if len(proposals) == 0:
-        return None
-    texts, positives, choices = _labels(task, env.unwrapped, proposals, rng, instructions)
-    if not texts:
-        return None
-    points, point_mask = sample_scene_points(obs, STORED_POINTS, rng)
-    return {"task": np.array(task), "seed": np.array(seed), "proposals": proposal_features(proposals),
-            "object_ids": proposals.object_ids, "points": points, "point_mask": point_mask,
-            "texts": np.array(texts), "positives": np.stack(positives), "choices": np.array(choices)}
+    if task != "pickplace":
+        d = _decision(env, task, task, seed, obs, info, rng, grasp_proposer, place_proposer, instructions)
+        return {} if d is None else {task: d}
+    from policies import make_policy
+
+    out = {}
+    d = _decision(env, task, "pickplace-grasp", seed, obs, info, rng, grasp_proposer, place_proposer,
+                  instructions, region=phase_region(info))
+    if d is not None:
+        out["pickplace-grasp"] = d
+    oracle = make_policy("oracle")
+    oracle.reset(seed)
+    while info["phase"] == "grasp":  # the oracle picks with real grasps until the place phase
+        proposals = _oracle_grasps(env, obs, info, rng, grasp_proposer, place_proposer)
+        if len(proposals) == 0:
+            return out
+        obs, _, terminated, truncated, info = env.step(proposals.action(oracle.act(obs, proposals, info)))
+        if terminated or truncated:
+            return out
+    d = _decision(env, task, "pickplace-place", seed, obs, info, rng, grasp_proposer, place_proposer,
+                  instructions, region=phase_region(info))
+    if d is not None:
+        out["pickplace-place"] = d
+    return out
+
+
+def _oracle_grasps(env, obs, info, rng, grasp_proposer, place_proposer):
+    from grasp_models.grasp_ops import attribute_to_objects
+    from graspenvs.proposals import propose_for_phase
+
+    return attribute_to_objects(obs, propose_for_phase(obs, info, grasp_proposer, place_proposer, rng, env.action_space))
 
 
 def _worker(job) -> list[dict]:
@@ -101,18 +163,22 @@ def _worker(job) -> list[dict]:
     for s in seeds:
         path = out / f"{task}_{s:07d}.npz"
         n_obj = int(rng.choice(PICK_OBJECT_COUNTS)) if task == "pick" else None
-        if path.exists():
+        if path.exists() or (out / f"{task}-done_{s:07d}").exists():
             continue
         if n_obj not in envs:  # object count is a constructor argument: one env per count
             envs[n_obj] = gym.make(TASK_ENV[task], split="seen",
                                    **({} if n_obj is None else {"num_objects": n_obj}))
         t0 = time.perf_counter()
-        d = generate_scene(envs[n_obj], task, s, grasp, place, kw["instructions"])
-        if d is None:
+        files = generate_scene(envs[n_obj], task, s, grasp, place, kw["instructions"])
+        for name, d in files.items():
+            np.savez_compressed(out / f"{name}_{s:07d}.npz", **d)
+        if task == "pickplace":  # a pick-n-place scene may yield one file or none: mark it done
+            (out / f"{task}-done_{s:07d}").touch()
+        if not files:
             continue
-        np.savez_compressed(path, **d)
-        stats.append({"seed": s, "decisions": len(d["texts"]), "time_s": time.perf_counter() - t0})
-        print(f"[w{wid}] {task} scene {s}: {len(d['texts'])} decisions, {stats[-1]['time_s']:.1f} s", flush=True)
+        n = sum(len(d["texts"]) for d in files.values())
+        stats.append({"seed": s, "decisions": n, "time_s": time.perf_counter() - t0})
+        print(f"[w{wid}] {task} scene {s}: {n} decisions ({', '.join(files)}), {stats[-1]['time_s']:.1f} s", flush=True)
     for env in envs.values():
         env.close()
     return stats
@@ -135,7 +201,7 @@ def main(argv: list[str] | None = None) -> None:
     jobs = [(w, args.task, seeds[w:: args.workers], str(out), kw) for w in range(args.workers)]
     t0 = time.perf_counter()
     stats = map_workers(_worker, jobs)
-    files = sorted(out.glob(f"{args.task}_*.npz"))
+    files = sorted(out.glob(f"{args.task}[_-]*.npz"))
     summary = {"task": args.task, "scenes_written_now": len(stats), "scene_files": len(files),
                "decisions_written_now": sum(s["decisions"] for s in stats),
                "wall_time_s": round(time.perf_counter() - t0, 1), **kw, "seed": args.seed}

@@ -17,6 +17,8 @@ from graspenvs.threads import compute_threads
 from policies.alignment.checkpoint import load_checkpoint
 from policies.heuristic import FailedGraspMemory
 
+SHAPE_GROUNDING_MODES = ("unseen", "all", "off")  # AlignmentPolicy(shape_grounding=…)
+
 
 class AlignmentPolicy:
     """Chooses the proposal with the highest :class:`~policies.alignment.model.AlignmentNet` logit.
@@ -34,16 +36,19 @@ class AlignmentPolicy:
         threads: torch threads used during ``act`` (1 is fastest for one decision and leaves the other
             core to the simulator); None keeps torch's setting.
         name: the policy's name in records (``a2`` = behaviour-cloned; ``ppo`` = trained by PPO).
-        shape_grounding: keep the colour match of a place reference that is not a seen label on the
-            object whose shape fits its name (:func:`~grasp_models.language.shape_grounding.disambiguate_reference`);
-            False: the colour match alone (an ablation).
+        shape_grounding: where the colour match of a place reference is kept on the same-coloured
+            object whose shape fits its name (:func:`~grasp_models.language.shape_grounding.disambiguate_reference`):
+            ``"unseen"`` for references that are not seen labels, ``"all"`` for every coloured
+            reference, ``"off"``: the colour match alone (an ablation).
     """
 
     name = "a2"
     privileged = False
 
     def __init__(self, checkpoint: str | Path | None = None, seed: int | None = None, threads: int | None = 1,
-                 name: str = "a2", shape_grounding: bool = True):
+                 name: str = "a2", shape_grounding: str = "unseen"):
+        if shape_grounding not in SHAPE_GROUNDING_MODES:
+            raise ValueError(f"shape_grounding must be one of {SHAPE_GROUNDING_MODES}, got {shape_grounding!r}")
         self.name = name
         self.shape_grounding = shape_grounding
         self.net, self.config, self.meta = load_checkpoint(checkpoint)
@@ -69,8 +74,11 @@ class AlignmentPolicy:
         """
         points, point_mask = sample_scene_points(obs, self.num_points, self.rng, region=region)
         text = instruction_for_phase(obs["instruction"], phase)
-        instruction, colour = grounded_observation(text, obs, points, point_mask) if self.shape_grounding \
-            else grounded_text(text, points, point_mask)
+        if self.shape_grounding == "off":
+            instruction, colour = grounded_text(text, points, point_mask)
+        else:
+            instruction, colour = grounded_observation(text, obs, points, point_mask,
+                                                       seen_labels=self.shape_grounding == "all")
         x = [torch.from_numpy(proposal_features(proposals))[None], torch.ones(1, len(proposals)),
              torch.from_numpy(points)[None], torch.from_numpy(point_mask)[None],
              torch.from_numpy(instruction)[None], torch.from_numpy(colour)[None]]

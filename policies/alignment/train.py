@@ -13,6 +13,9 @@ validation reports the share of decisions whose arg-max is a positive, per task.
 Run (CPU, ≈ 10 min)::
 
     python -m policies.alignment.train --data data/alignment --out policies/checkpoints/alignment_v1.pt
+
+``--init CHECKPOINT`` fine-tunes that checkpoint's network (its config wins) instead of starting from
+random weights.
 """
 
 from __future__ import annotations
@@ -137,8 +140,10 @@ def evaluate(net: AlignmentNet, data: BCData, idx: torch.Tensor, num_points: int
 
 def train(data_dir: str | Path, out: str | Path | None, steps: int = 3000, batch_size: int = 32, lr: float = 1e-3,
           seed: int = 0, val_every: int = 10, threads: int | None = None, config: dict | None = None,
-          log_every: int = 100, colour_dropout: float = COLOUR_WORD_DROPOUT) -> tuple[AlignmentNet, list[dict]]:
+          log_every: int = 100, colour_dropout: float = COLOUR_WORD_DROPOUT,
+          init: str | Path | None = None) -> tuple[AlignmentNet, list[dict]]:
     """Train on every scene file in ``data_dir``; write the checkpoint to ``out`` (unless None).
+    ``init``: a checkpoint to fine-tune (its network config replaces ``config``'s).
 
     Returns the network and the log (one dict per ``log_every`` steps: train loss, validation metrics).
     """
@@ -146,12 +151,20 @@ def train(data_dir: str | Path, out: str | Path | None, steps: int = 3000, batch
         torch.set_num_threads(threads)
     torch.manual_seed(seed)
     cfg = {**DEFAULT_CONFIG, **(config or {}), "text_features": TEXT_FEATURES}
+    start, init_meta = None, None
+    if init is not None:
+        from policies.alignment.checkpoint import load_checkpoint
+
+        start, init_cfg, init_meta = load_checkpoint(init)
+        cfg.update(init_cfg)
     files = sorted(Path(data_dir).glob("p*_*.npz"))
+    if not files:
+        raise SystemExit(f"no scene files (p*_*.npz) in {data_dir}; make them with `python -m policies.alignment.data`")
     data = BCData(files)
     scene_val = np.array([i % val_every == val_every - 1 for i in range(len(files))])
     is_val = torch.tensor(scene_val[data.scene.numpy()])
     train_idx, val_idx = torch.nonzero(~is_val).squeeze(1), torch.nonzero(is_val).squeeze(1)
-    net = AlignmentNet(cfg["dim"], cfg["heads"], cfg["neighbours"])
+    net = AlignmentNet(cfg["dim"], cfg["heads"], cfg["neighbours"]) if start is None else start.train()
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
     gen = torch.Generator().manual_seed(seed)
@@ -176,7 +189,8 @@ def train(data_dir: str | Path, out: str | Path | None, steps: int = 3000, batch
     meta = {"steps": steps, "batch_size": batch_size, "lr": lr, "seed": seed, "scenes": len(files),
             "colour_word_dropout": colour_dropout,
             "decisions": len(data), "train_decisions": len(train_idx), "val_decisions": len(val_idx),
-            "final": log[-1] if log else {}, "wall_time_s": round(time.perf_counter() - t0, 1)}
+            "final": log[-1] if log else {}, "wall_time_s": round(time.perf_counter() - t0, 1),
+            **({"init": str(init), "init_meta": init_meta} if init is not None else {})}
     if out is not None:
         save_checkpoint(out, net, cfg, meta)
         Path(out).with_suffix(".log.jsonl").write_text("".join(json.dumps(e) + "\n" for e in log))
@@ -193,9 +207,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ap.add_argument("--num-points", type=int, default=DEFAULT_CONFIG["num_points"])
+    ap.add_argument("--init", default=None, help="checkpoint to fine-tune (default: train from random weights)")
     args = ap.parse_args(argv)
     train(args.data, args.out, args.steps, args.batch_size, args.lr, args.seed, threads=args.threads,
-          config={"num_points": args.num_points})
+          config={"num_points": args.num_points}, init=args.init)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,118 @@
+"""The place clause's grounding on its own: the share of ``a2`` place decisions on an acceptable reference.
+
+For each case of a split and each run (env seed ``--seed + run``, as ``graspenvs-eval`` seeds runs),
+the env resets to the case; in pick-n-place the privileged oracle picks (with ``--proposer``'s grasps)
+until the place phase starts, so every variant decides in the same state. Each variant of the
+alignment policy's place half then chooses among the same place proposals, and the choice is
+*right* when it fits the instruction (:func:`eval.rollout.place_choice`: a candidate of the
+relation's kind on a valid reference, or a free spot for an out-region relation). No place is
+executed: this measures the choice, not the primitive. Episodes whose oracle pick phase ends the
+episode (no target lifted) are counted apart.
+
+With ``--fresh N`` the scenes are instead N fresh random piles of **seen** objects (env seeds
+``--fresh-seed + i``, never benchmark cases): training-distribution scenes, fair to tune on, with
+the seen labels' same-coloured distractors the validation split's stand-ins rarely have.
+
+Variants are values of :class:`policies.alignment.policy.AlignmentPolicy`'s ``shape_grounding``
+(``unseen``: the shipped default; ``all``: also seen labels; ``off``: colour match alone).
+
+Run: ``.venv/bin/python bench/bench_place_choice.py [--task pickplace|place] [--split val] [--runs 1]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from graspenvs.cases import SPLITS, TUNING_SPLIT
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", default="pickplace", choices=("pickplace", "place"))
+    ap.add_argument("--split", default=TUNING_SPLIT, choices=SPLITS,
+                    help="val (default) while choosing; seen / unseen only to report")
+    ap.add_argument("--runs", type=int, default=1, help="runs per case (seeds --seed … --seed + runs − 1)")
+    ap.add_argument("--seed", type=int, default=1234)
+    ap.add_argument("--fresh", type=int, default=0, help="N fresh seen-object scenes instead of the split's cases")
+    ap.add_argument("--fresh-seed", type=int, default=1_500_000,
+                    help="env seed of the first fresh scene (never a benchmark or val seed)")
+    ap.add_argument("--proposer", default="diffusion", help="grasp proposer of the oracle's pick phase")
+    ap.add_argument("--variants", nargs="+", default=["unseen", "all"], help="shape_grounding values to compare")
+    args = ap.parse_args()
+
+    import gymnasium as gym
+
+    import graspenvs  # noqa: F401  (registers the env ids)
+    from eval.rollout import place_choice
+    from grasp_models.grasp_ops import attribute_to_objects
+    from grasp_models.registry import make_place_proposer, make_proposer
+    from graspenvs.cases import CASE_SEED_BASE, ENV_IDS, load_cases
+    from graspenvs.proposals import propose_for_phase
+    from graspenvs.threads import limit_blas_threads
+    from policies import make_policy
+    from policies.alignment.policy import AlignmentPolicy
+
+    limit_blas_threads(1)
+    env = gym.make(ENV_IDS[args.task])
+    proposer = make_proposer(args.proposer) if args.task == "pickplace" else None
+    place_proposer = make_place_proposer()
+    oracle = make_policy("oracle")
+    variants = {v: AlignmentPolicy(shape_grounding=v) for v in args.variants}
+    right = {v: [] for v in variants}
+    no_place = 0
+    t0 = time.perf_counter()
+    rows = []
+    if args.fresh:
+        clash = [k for k, base in CASE_SEED_BASE.items() if args.fresh_seed < base + 1000 and base < args.fresh_seed + args.fresh]
+        if clash:
+            raise SystemExit(f"--fresh-seed {args.fresh_seed} … would rebuild the cases of {clash}; choose seeds outside "
+                             "graspenvs.cases.CASE_SEED_BASE's ranges")
+        episodes = [(f"fresh_{args.fresh_seed + i}", args.fresh_seed + i, None) for i in range(args.fresh)]
+    else:
+        episodes = [(f"{c.case_id}/run{r:02d}", args.seed + r, c.to_dict())
+                    for c in load_cases(args.task, args.split) for r in range(args.runs)]
+    for key, seed, scene in episodes:
+        obs, info = env.reset(seed=seed, options=None if scene is None else {"scene": scene})
+        oracle.reset(seed)
+        rng = np.random.default_rng(seed)
+        ended = False
+        while info["phase"] == "grasp":
+            proposals = attribute_to_objects(obs, propose_for_phase(obs, info, proposer, place_proposer, rng,
+                                                                    env.action_space, {}))
+            if len(proposals) == 0:
+                ended = True
+                break
+            obs, _, terminated, truncated, info = env.step(proposals.action(oracle.act(obs, proposals, info)))
+            if terminated or truncated:
+                ended = True
+                break
+        if ended:
+            no_place += 1
+            continue
+        proposals = propose_for_phase(obs, info, proposer, place_proposer, rng, env.action_space, {})
+        marks = []
+        for name, policy in variants.items():
+            policy.reset(seed + 1)  # as PhasePolicy seeds its place half
+            ok = place_choice(proposals, policy.act(obs, proposals, info), info)["chosen_right"]
+            right[name].append(ok)
+            marks.append("R" if ok else "w")
+        rows.append(f"{key}  {' '.join(marks)}  {info['instruction']!r}")
+    env.close()
+    print("\n".join(rows))
+    n = len(next(iter(right.values())))
+    where = f"{args.fresh} fresh seen scenes" if args.fresh else f"{args.split} cases × {args.runs} runs"
+    print(f"\n{args.task}, {where}: {n} place decisions ({no_place} episodes ended before the place phase), "
+          f"{time.perf_counter() - t0:.0f} s")
+    for name, marks in right.items():
+        print(f"  shape_grounding={name:7s} right {sum(marks):3d} / {n}  ({100 * sum(marks) / max(n, 1):.1f} %)")
+    if len(variants) == 2:
+        a, b = (np.array(m, bool) for m in right.values())
+        print(f"  discordant pairs: only {args.variants[0]} right {int((a & ~b).sum())}, "
+              f"only {args.variants[1]} right {int((~a & b).sum())}")
+
+
+if __name__ == "__main__":
+    main()
