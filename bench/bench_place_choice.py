@@ -14,7 +14,8 @@ With ``--fresh N`` the scenes are instead N fresh random piles of **seen** objec
 the seen labels' same-coloured distractors the validation split's stand-ins rarely have.
 
 Variants are values of :class:`policies.alignment.policy.AlignmentPolicy`'s ``shape_grounding``
-(``unseen``: the shipped default; ``all``: also seen labels; ``off``: colour match alone).
+(``unseen``: the shipped default; ``all``: also seen labels; ``off``: colour match alone), for each
+of ``--checkpoints`` (default: the shipped one).
 
 Run: ``.venv/bin/python bench/bench_place_choice.py [--task pickplace|place] [--split val] [--runs 1]``
 """
@@ -40,7 +41,9 @@ def main() -> None:
     ap.add_argument("--fresh-seed", type=int, default=1_500_000,
                     help="env seed of the first fresh scene (never a benchmark or val seed)")
     ap.add_argument("--proposer", default="diffusion", help="grasp proposer of the oracle's pick phase")
-    ap.add_argument("--variants", nargs="+", default=["unseen", "all"], help="shape_grounding values to compare")
+    ap.add_argument("--variants", nargs="+", default=["unseen"], help="shape_grounding values to compare")
+    ap.add_argument("--checkpoints", nargs="+", default=[None],
+                    help="alignment checkpoints to compare (default: the shipped one)")
     args = ap.parse_args()
 
     import gymnasium as gym
@@ -60,7 +63,8 @@ def main() -> None:
     proposer = make_proposer(args.proposer) if args.task == "pickplace" else None
     place_proposer = make_place_proposer()
     oracle = make_policy("oracle")
-    variants = {v: AlignmentPolicy(shape_grounding=v) for v in args.variants}
+    variants = {(v if len(args.checkpoints) == 1 else f"{v} {c or 'shipped'}"): AlignmentPolicy(c, shape_grounding=v)
+                for c in args.checkpoints for v in args.variants}
     right = {v: [] for v in variants}
     no_place = 0
     t0 = time.perf_counter()
@@ -107,11 +111,10 @@ def main() -> None:
     print(f"\n{args.task}, {where}: {n} place decisions ({no_place} episodes ended before the place phase), "
           f"{time.perf_counter() - t0:.0f} s")
     for name, marks in right.items():
-        print(f"  shape_grounding={name:7s} right {sum(marks):3d} / {n}  ({100 * sum(marks) / max(n, 1):.1f} %)")
+        print(f"  shape_grounding={name:20s} right {sum(marks):3d} / {n}  ({100 * sum(marks) / max(n, 1):.1f} %)")
     if len(variants) == 2:
-        a, b = (np.array(m, bool) for m in right.values())
-        print(f"  discordant pairs: only {args.variants[0]} right {int((a & ~b).sum())}, "
-              f"only {args.variants[1]} right {int((~a & b).sum())}")
+        (na, a), (nb, b) = ((k, np.array(m, bool)) for k, m in right.items())
+        print(f"  discordant pairs: only {na!r} right {int((a & ~b).sum())}, only {nb!r} right {int((~a & b).sum())}")
 
 
 if __name__ == "__main__":

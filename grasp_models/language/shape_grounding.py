@@ -25,7 +25,8 @@ Embeddings", ICLR 2014):
    and every object's colour-match features are
    multiplied by exp((score − best score) / :data:`SHAPE_TEMPERATURE`), so the colour match stays on
    the object whose shape fits the name best — when the best score shows the name relates to some
-   seen category at all (:data:`SHAPE_MIN_SCORE`). Seen references and pick clauses are untouched.
+   seen category at all (:data:`SHAPE_MIN_SCORE`). Seen references (unless ``seen_labels``) and
+   pick clauses are untouched.
 
 No constant is fitted to the unseen split: the context sentence and the score floor come from 12
 probe nouns of neither split, the others were set by hand (docs/results.md has the probes' figures,

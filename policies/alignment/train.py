@@ -169,6 +169,9 @@ def train(data_dir: str | Path, out: str | Path | None, steps: int = 3000, batch
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
     gen = torch.Generator().manual_seed(seed)
     log, running, t0 = [], [], time.perf_counter()
+    if start is not None and len(val_idx):  # where the fine-tune starts from, on the same held-out scenes
+        log.append({"step": 0, **{f"val_{k}": v for k, v in evaluate(net, data, val_idx, cfg["num_points"]).items()}})
+        print(json.dumps(log[-1]), flush=True)
     for step in range(1, steps + 1):
         pick = train_idx[torch.randint(len(train_idx), (batch_size,), generator=gen)]
         x, pos, ch = data.batch(pick, cfg["num_points"], gen, colour_dropout)
