@@ -71,7 +71,7 @@ def test_training_loss_falls(bc_dir, tmp_path):
 
 
 def test_unknown_shape_grounding_mode_is_refused():
-    with pytest.raises(ValueError, match="shape_grounding must be one of"):
+    with pytest.raises(ValueError, match="shape_grounding: expected"):
         AlignmentPolicy(shape_grounding="yes")
 
 

@@ -48,7 +48,7 @@ class AlignmentPolicy:
     def __init__(self, checkpoint: str | Path | None = None, seed: int | None = None, threads: int | None = 1,
                  name: str = "a2", shape_grounding: str = "unseen"):
         if shape_grounding not in SHAPE_GROUNDING_MODES:
-            raise ValueError(f"shape_grounding must be one of {SHAPE_GROUNDING_MODES}, got {shape_grounding!r}")
+            raise ValueError(f"shape_grounding: expected {SHAPE_GROUNDING_MODES}, got {shape_grounding!r}")
         self.name = name
         self.shape_grounding = shape_grounding
         self.net, self.config, self.meta = load_checkpoint(checkpoint)
