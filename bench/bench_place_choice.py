@@ -50,19 +50,17 @@ def main() -> None:
 
     import graspenvs  # noqa: F401  (registers the env ids)
     from eval.rollout import place_choice
-    from grasp_models.grasp_ops import attribute_to_objects
     from grasp_models.registry import make_place_proposer, make_proposer
     from graspenvs.cases import CASE_SEED_BASE, ENV_IDS, load_cases
     from graspenvs.proposals import propose_for_phase
     from graspenvs.threads import limit_blas_threads
-    from policies import make_policy
+    from policies.alignment.data import oracle_pick_until_place
     from policies.alignment.policy import AlignmentPolicy
 
     limit_blas_threads(1)
     env = gym.make(ENV_IDS[args.task])
     proposer = make_proposer(args.proposer) if args.task == "pickplace" else None
     place_proposer = make_place_proposer()
-    oracle = make_policy("oracle")
     variants = {(v if len(args.checkpoints) == 1 else f"{v} {c or 'shipped'}"): AlignmentPolicy(c, shape_grounding=v)
                 for c in args.checkpoints for v in args.variants}
     right = {v: [] for v in variants}
@@ -80,22 +78,12 @@ def main() -> None:
                     for c in load_cases(args.task, args.split) for r in range(args.runs)]
     for key, seed, scene in episodes:
         obs, info = env.reset(seed=seed, options=None if scene is None else {"scene": scene})
-        oracle.reset(seed)
         rng = np.random.default_rng(seed)
-        ended = False
-        while info["phase"] == "grasp":
-            proposals = attribute_to_objects(obs, propose_for_phase(obs, info, proposer, place_proposer, rng,
-                                                                    env.action_space, {}))
-            if len(proposals) == 0:
-                ended = True
-                break
-            obs, _, terminated, truncated, info = env.step(proposals.action(oracle.act(obs, proposals, info)))
-            if terminated or truncated:
-                ended = True
-                break
-        if ended:
+        state = oracle_pick_until_place(env, obs, info, seed, rng, proposer, place_proposer)
+        if state is None:
             no_place += 1
             continue
+        obs, info = state
         proposals = propose_for_phase(obs, info, proposer, place_proposer, rng, env.action_space, {})
         marks = []
         for name, policy in variants.items():

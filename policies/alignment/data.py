@@ -118,22 +118,15 @@ def generate_scene(env, task: str, seed: int, grasp_proposer, place_proposer,
     if task != "pickplace":
         d = _decision(env, task, task, seed, obs, info, rng, grasp_proposer, place_proposer, instructions)
         return {} if d is None else {task: d}
-    from policies import make_policy
-
     out = {}
     d = _decision(env, task, "pickplace-grasp", seed, obs, info, rng, grasp_proposer, place_proposer,
                   instructions, region=phase_region(info))
     if d is not None:
         out["pickplace-grasp"] = d
-    oracle = make_policy("oracle")
-    oracle.reset(seed)
-    while info["phase"] == "grasp":  # the oracle picks with real grasps until the place phase
-        proposals = _oracle_grasps(env, obs, info, rng, grasp_proposer, place_proposer)
-        if len(proposals) == 0:
-            return out
-        obs, _, terminated, truncated, info = env.step(proposals.action(oracle.act(obs, proposals, info)))
-        if terminated or truncated:
-            return out
+    state = oracle_pick_until_place(env, obs, info, seed, rng, grasp_proposer, place_proposer)
+    if state is None:
+        return out
+    obs, info = state
     d = _decision(env, task, "pickplace-place", seed, obs, info, rng, grasp_proposer, place_proposer,
                   instructions, region=phase_region(info))
     if d is not None:
@@ -141,11 +134,25 @@ def generate_scene(env, task: str, seed: int, grasp_proposer, place_proposer,
     return out
 
 
-def _oracle_grasps(env, obs, info, rng, grasp_proposer, place_proposer):
+def oracle_pick_until_place(env, obs, info, seed: int, rng: np.random.Generator, grasp_proposer, place_proposer):
+    """Let the privileged oracle pick with ``grasp_proposer``'s real grasps (as a rollout does) until a
+    pick-n-place env reaches its place phase: ``(obs, info)`` of that state, or None when the episode
+    ends first (no target lifted)."""
     from grasp_models.grasp_ops import attribute_to_objects
     from graspenvs.proposals import propose_for_phase
+    from policies import make_policy
 
-    return attribute_to_objects(obs, propose_for_phase(obs, info, grasp_proposer, place_proposer, rng, env.action_space))
+    oracle = make_policy("oracle")
+    oracle.reset(seed)
+    while info["phase"] == "grasp":
+        proposals = attribute_to_objects(obs, propose_for_phase(obs, info, grasp_proposer, place_proposer, rng,
+                                                                env.action_space))
+        if len(proposals) == 0:
+            return None
+        obs, _, terminated, truncated, info = env.step(proposals.action(oracle.act(obs, proposals, info)))
+        if terminated or truncated:
+            return None
+    return obs, info
 
 
 def _worker(job) -> list[dict]:
