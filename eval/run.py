@@ -140,8 +140,11 @@ def _with_observers(cfg: dict[str, Any], args: EvalConfig) -> dict[str, Any]:
     out = dict(cfg)
     if args.record:
         out["record_dir"] = str(Path(args.record).resolve())
+        # the recording logs whole camera images: render the robot in full for them (the valid points,
+        # all that the episode uses, are the same either way: graspenvs.sensor_visuals)
+        out["env_kwargs"] = dict(out["env_kwargs"], sensor_robot="full")
     if args.video:
         out["video_dir"] = str(Path(args.video).resolve())
         size = {"width": args.video_size, "height": args.video_size}
-        out["env_kwargs"] = dict(cfg["env_kwargs"], render_mode="rgb_array", human_render_camera_configs=size)
+        out["env_kwargs"] = dict(out["env_kwargs"], render_mode="rgb_array", human_render_camera_configs=size)
     return out

@@ -20,7 +20,7 @@ from gymnasium.utils import seeding as gym_seeding
 from gymnasium.vector.utils import batch_space
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.envs.utils.observations import sensor_data_to_pointcloud
-from mani_skill.sensors.camera import CameraConfig
+from mani_skill.sensors.camera import Camera, CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs import Actor
@@ -31,6 +31,7 @@ from graspenvs.motion import ArmPlanner, JointDrives
 from graspenvs.objects import load_catalogue
 from graspenvs.sapien_handles import is_kinematic, set_kinematic
 from graspenvs.scene import ClutterScene
+from graspenvs.sensor_visuals import SENSOR_ROBOT_MODES, SensorRobotCulling
 from graspenvs.task_info import Phase, TaskInfo
 from graspenvs.tasks.contacts import ContactQueries
 from graspenvs.tasks.layout import PileLayout
@@ -75,6 +76,9 @@ class ClutterTableEnv(PileLayout, ContactQueries, BaseEnv):
         split: ``"seen"`` or ``"unseen"`` objects for fresh piles.
         camera_width, camera_height: resolution of each camera, pixels.
         num_cameras: 2 or 3 cameras looking at the pile (front, left, right).
+        sensor_robot: ``"culled"`` (default): while the sensor cameras capture, the robot links that cannot
+            reach a valid point are hidden (:mod:`graspenvs.sensor_visuals`; the same valid points, less
+            to render); ``"full"``: every link is rendered for them too.
         **kwargs: ManiSkill ``BaseEnv`` arguments (``obs_mode``, ``render_mode``, ``sim_backend``,
             ``render_backend`` ...); ``control_mode`` must stay ``"pd_joint_pos"``.
     """
@@ -92,11 +96,15 @@ class ClutterTableEnv(PileLayout, ContactQueries, BaseEnv):
 
     def __init__(self, *args, robot_uids: str = "panda", num_objects: int = 15, object_set: str = "procedural",
                  split: str = "seen", camera_width: int = 128, camera_height: int = 128,
-                 num_cameras: int = 3, **kwargs):
+                 num_cameras: int = 3, sensor_robot: str = "culled", **kwargs):
         if num_objects < 1:
             raise ValueError(f"num_objects must be >= 1, got {num_objects}")
         if num_cameras not in (2, 3):
             raise ValueError(f"num_cameras must be 2 or 3, got {num_cameras}")
+        if sensor_robot not in SENSOR_ROBOT_MODES:
+            raise ValueError(f"sensor_robot must be one of {SENSOR_ROBOT_MODES}, got {sensor_robot!r}")
+        self.sensor_robot = sensor_robot
+        self._sensor_culling: SensorRobotCulling | None = None
         obs_mode = kwargs.get("obs_mode", "pointcloud")
         if obs_mode not in self.SUPPORTED_OBS_MODES:
             raise ValueError(f"obs_mode must be one of {self.SUPPORTED_OBS_MODES}, got {obs_mode!r}")
@@ -149,6 +157,20 @@ class ClutterTableEnv(PileLayout, ContactQueries, BaseEnv):
 
     def _load_agent(self, options: dict):
         super()._load_agent(options, ROBOT_BASE_POSE)
+        self._sensor_culling = None  # built at the first capture of this scene, once its cameras exist
+
+    def _get_obs_sensor_data(self, apply_texture_transforms: bool = True) -> dict:
+        """ManiSkill's sensor capture; with ``sensor_robot="culled"`` the robot links no sensor camera can see
+        are hidden while it runs (:class:`~graspenvs.sensor_visuals.SensorRobotCulling`)."""
+        if self.sensor_robot == "full" or not self.scene.can_render():
+            return super()._get_obs_sensor_data(apply_texture_transforms)
+        if self._sensor_culling is None:
+            from graspenvs.gym_env import CLOUD_HIGH, CLOUD_LOW  # the box outside which points are invalid
+
+            cameras = [s for s in self._sensors.values() if isinstance(s, Camera)]
+            self._sensor_culling = SensorRobotCulling(self.agent.robot.links, cameras, CLOUD_LOW, CLOUD_HIGH)
+        with self._sensor_culling.hidden_out_of_sight():
+            return super()._get_obs_sensor_data(apply_texture_transforms)
 
     def _load_scene(self, options: dict):
         self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=0.0)
