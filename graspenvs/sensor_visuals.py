@@ -34,10 +34,34 @@ def _transform(pose: sapien.Pose) -> np.ndarray:
     return np.asarray(pose.to_transformation_matrix(), np.float64)
 
 
+_BOXES: dict[tuple, tuple[np.ndarray, np.ndarray] | None] = {}  # per process: the robot is rebuilt every scene
+
+
+def _shapes_key(body: sapien.render.RenderBodyComponent) -> tuple | None:
+    """What a body's bounding box depends on — each render shape's mesh file, scale and local pose — or
+    None when a shape has no file (built in code: not cached)."""
+    key = []
+    for s in body.render_shapes:
+        name = getattr(s, "filename", None)
+        if not name:
+            return None
+        key.append((name, tuple(np.round(s.scale, 9)), tuple(np.round(np.r_[s.local_pose.p, s.local_pose.q], 9))))
+    return tuple(key)
+
+
 def bounding_box(body: sapien.render.RenderBodyComponent) -> tuple[np.ndarray, np.ndarray] | None:
     """(centre (3,), half-extents (3,)) of the box, axis-aligned in the body's entity frame (metres),
     around all its render-mesh vertices (scaled and placed by each shape's local pose); None for a body
-    without triangle meshes."""
+    without triangle meshes. Cached per process by the shapes' mesh files, scales and poses."""
+    key = _shapes_key(body)
+    if key is None:
+        return _vertex_box(body)
+    if key not in _BOXES:
+        _BOXES[key] = _vertex_box(body)
+    return _BOXES[key]
+
+
+def _vertex_box(body: sapien.render.RenderBodyComponent) -> tuple[np.ndarray, np.ndarray] | None:
     corners = []
     for shape in body.render_shapes:
         parts = getattr(shape, "parts", None)

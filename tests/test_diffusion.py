@@ -235,3 +235,27 @@ def test_opening_fallback_finds_the_whole_object_grasp_on_a_flat_cross():
     assert w[0] >= 0.075 and abs(p[0, 0] - 0.05) < 0.003  # opened to the arm's 7 cm + margin, centred on it
     with pytest.raises(ValueError, match="open_fallback"):
         DiffusionProposer(open_fallback="sometimes")
+
+
+def test_local_denoiser_shares_one_timestep_conditioning_without_changing_the_values():
+    """Sampling gives every latent the same t: its conditioning is computed once and broadcast, which must
+    equal the per-latent computation (training's path, one t per latent)."""
+    from grasp_models.diffusion import lcd
+
+    torch.manual_seed(0)
+    den = lcd.LocalDenoiser(latent_dim=8, point_dim=12, hidden=32, depth=2)
+    for blk in den.blocks:  # the trained modulation is non-zero (it starts at zero)
+        torch.nn.init.normal_(blk.mod.weight, std=0.2)
+    x, feat, tokens = torch.randn(1, 40, 8), torch.randn(1, 40, 12), torch.randn(1, 6, 32)
+    t = torch.full((1, 40), 37, dtype=torch.long)
+    with torch.no_grad():
+        shared = den(x, t, feat, tokens)
+        per_latent = den(x, t.clone().index_fill_(1, torch.tensor([0]), 38), feat, tokens)  # not uniform
+        old, lcd.UNIFORM_ROWS = lcd.UNIFORM_ROWS, 10**9  # the per-latent path for the same uniform t
+        try:
+            reference = den(x, t, feat, tokens)
+        finally:
+            lcd.UNIFORM_ROWS = old
+    assert torch.allclose(shared, reference, atol=1e-6, rtol=0)
+    assert not torch.allclose(per_latent[:, :1], reference[:, :1], atol=1e-4)  # t does condition the output
+    assert torch.allclose(per_latent[:, 1:], reference[:, 1:], atol=1e-6, rtol=0)

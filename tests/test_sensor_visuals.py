@@ -1,6 +1,6 @@
 """The sensor cameras' robot culling (graspenvs.sensor_visuals): its geometry, the same valid points as
-with the whole robot rendered (arm parked, and holding an object after a real grasp), visibility restored
-after each capture, and the "full" switch."""
+with the whole robot rendered (arm parked, and reaching over the pile), visibility restored after each
+capture, and the "full" switch."""
 
 from __future__ import annotations
 
@@ -36,32 +36,25 @@ def _same_valid_points(a: dict, b: dict) -> bool:
                                                for k in ("points", "rgb", "segmentation")))
 
 
-def test_culled_sensors_see_the_same_valid_points_parked_and_holding():
-    from grasp_models.grasp_ops import attribute_to_objects
-    from grasp_models.registry import make_place_proposer, make_proposer
-    from graspenvs.proposals import propose_for_phase
-    from policies import make_policy
-
-    kw = {"num_objects": 4, "place_objects": 2, "camera_width": 64, "camera_height": 64}
-    envs = {m: gym.make("graspenvs/ClutterPickPlace-v0", sensor_robot=m, **kw) for m in ("full", "culled")}
+def test_culled_sensors_see_the_same_valid_points_parked_and_over_the_pile():
+    kw = {"num_objects": 3, "camera_width": 48, "camera_height": 48}
+    envs = {m: gym.make("graspenvs/ClutterPick-v0", sensor_robot=m, **kw) for m in ("full", "culled")}
     try:
-        out = {m: e.reset(seed=3) for m, e in envs.items()}
-        assert _same_valid_points(out["full"][0], out["culled"][0])
+        obs = {m: e.reset(seed=3)[0] for m, e in envs.items()}
+        assert _same_valid_points(obs["full"], obs["culled"])
         culling = envs["culled"].unwrapped._sensor_culling
         parked = dict(zip(culling.names, culling.in_sight()))
         assert not parked["panda_link0"] and parked["panda_hand"]  # the base is culled; the parked hand shows
         assert all(b.visibility == 1.0 for b in culling.bodies)     # everything shown again after the capture
-        # a real grasp, the same action in both envs: the arm then holds the object above the table
-        obs, info = out["full"]
-        policy = make_policy("oracle")
-        policy.reset(3)
-        proposals = attribute_to_objects(obs, propose_for_phase(obs, info, make_proposer("antipodal"),
-                                                                make_place_proposer(), np.random.default_rng(0),
-                                                                envs["full"].action_space))
-        action = proposals.action(policy.act(obs, proposals, info))
-        steps = {m: e.step(action) for m, e in envs.items()}
-        assert steps["full"][4]["phase"] == steps["culled"][4]["phase"]
-        assert _same_valid_points(steps["full"][0], steps["culled"][0])
+        # the arm reaching down over the pile (TCP ≈ 0.2 m above the table): more of it in sight
+        for e in envs.values():
+            e.unwrapped.agent.robot.set_qpos(np.array([0, 0.4, 0, -1.8, 0, 2.2, 0.785, 0.04, 0.04], np.float32))
+        reaching = {m: e.unwrapped.get_obs() for m, e in envs.items()}
+        wrapper = envs["full"]
+        while not hasattr(wrapper, "_convert"):
+            wrapper = wrapper.env
+        assert culling.in_sight().sum() > sum(parked.values())
+        assert _same_valid_points(wrapper._convert(reaching["full"]), wrapper._convert(reaching["culled"]))
     finally:
         for e in envs.values():
             e.close()

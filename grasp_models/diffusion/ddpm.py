@@ -75,8 +75,11 @@ class AdaLNBlock(nn.Module):
         nn.init.zeros_(self.mod.bias)
         self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.SiLU(), nn.Linear(hidden, dim))
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        scale, shift, gate = self.mod(cond).chunk(3, dim=-1)
+    def forward(self, x: torch.Tensor, cond: torch.Tensor | None = None,
+                modulation: torch.Tensor | None = None) -> torch.Tensor:
+        """``cond`` (…, cond_dim), or its ``modulation`` = ``self.mod(cond)`` (…, 3·dim) already computed
+        (broadcast against ``x``)."""
+        scale, shift, gate = (self.mod(cond) if modulation is None else modulation).chunk(3, dim=-1)
         h = self.norm(x) * (1 + scale) + shift
         return x + (1 + gate) * self.mlp(h)
 

@@ -15,6 +15,8 @@ from torch import nn
 
 from grasp_models.diffusion.ddpm import AdaLNBlock, Schedule, mlp, timestep_embedding
 
+UNIFORM_ROWS = 8  # rows the shared timestep conditioning is computed on (LocalDenoiser.forward)
+
 
 class CrossAttentionBlock(nn.Module):
     """Pre-norm multi-head cross-attention from per-point queries to global tokens, residual."""
@@ -41,10 +43,20 @@ class LocalDenoiser(nn.Module):
         self.out = nn.Sequential(nn.LayerNorm(hidden), nn.Linear(hidden, latent_dim))
 
     def forward(self, x, t, point_feat, tokens):
-        c = torch.nn.functional.silu(self.t_mlp(timestep_embedding(t, self.t_dim)))
         h = self.inp(torch.cat([x, point_feat], dim=-1))
-        for blk, att in zip(self.blocks, self.attn):
-            h = att(blk(h, c), tokens)
+        flat = t.reshape(-1)
+        if len(flat) >= UNIFORM_ROWS and bool((flat == flat[0]).all()):
+            # Sampling: one timestep for every latent, so its conditioning (t-MLP, each block's
+            # modulation) is computed once and broadcast. On a few rows, not one: a one-row product
+            # takes another BLAS kernel that rounds differently, and on a small block every row equals
+            # the per-latent value (the proposals stay bit-identical, bench/dump_proposals.py).
+            c = torch.nn.functional.silu(self.t_mlp(timestep_embedding(flat[:UNIFORM_ROWS], self.t_dim)))
+            for blk, att in zip(self.blocks, self.attn):
+                h = att(blk(h, modulation=blk.mod(c)[:1]), tokens)
+        else:
+            c = torch.nn.functional.silu(self.t_mlp(timestep_embedding(t, self.t_dim)))
+            for blk, att in zip(self.blocks, self.attn):
+                h = att(blk(h, c), tokens)
         return self.out(h)
 
 
