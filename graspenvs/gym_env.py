@@ -28,14 +28,12 @@ from gymnasium import spaces
 from gymnasium.vector.utils import read_from_shared_memory
 
 from graspenvs.grasp_primitive import pose_action_space
+from graspenvs.tasks.clutter_base import CLOUD_HIGH, CLOUD_LOW
 
 INSTRUCTION_MAX_LENGTH = 200
 # sorted, so that every process numbers the characters alike (Gymnasium's shared memory for Text
 # observations sends character indices between processes)
 INSTRUCTION_CHARSET = "".join(sorted(set(string.ascii_letters + string.digits + " ,.'-/&")))
-# Points outside this box (world frame, m) are flagged invalid: far floor, walls, the sky.
-CLOUD_LOW = np.array([-0.50, -0.55, -0.02])
-CLOUD_HIGH = np.array([0.40, 0.55, 0.45])
 POINT_LIMIT = 10.0  # m: point coordinates are clipped to ±this (pixels that see nothing lie far away)
 MAX_SCENE_OBJECTS = 1024  # upper bound of segmentation indices in the observation space
 

@@ -40,6 +40,10 @@ from graspenvs.tasks.layout import PileLayout
 # READY: ManiSkill's Panda "rest" keyframe, hand above the pile pointing down; seeds the IK.
 READY_QPOS = np.array([0.0, np.pi / 8, 0.0, -5 * np.pi / 8, 0.0, 3 * np.pi / 4, np.pi / 4, 0.04, 0.04])
 # PARK: arm folded back towards its base, out of the cameras' view and of falling objects.
+# Observation points outside this box (world frame, m) are flagged invalid (the wrapper's ``valid``):
+# far floor, walls, the sky; the sensor-robot culling keeps every link that can reach into it.
+CLOUD_LOW = np.array([-0.50, -0.55, -0.02])
+CLOUD_HIGH = np.array([0.40, 0.55, 0.45])
 PARK_QPOS = np.array([0.0, -0.9, 0.0, -2.9, 0.0, 2.0, np.pi / 4, 0.04, 0.04])
 ROBOT_BASE_POSE = sapien.Pose(p=[-0.615, 0.0, 0.0])
 # Removed objects wait here as kinematic bodies, far outside the cameras' view (metres).
@@ -165,8 +169,6 @@ class ClutterTableEnv(PileLayout, ContactQueries, BaseEnv):
         if self.sensor_robot == "full" or not self.scene.can_render():
             return super()._get_obs_sensor_data(apply_texture_transforms)
         if self._sensor_culling is None:
-            from graspenvs.gym_env import CLOUD_HIGH, CLOUD_LOW  # the box outside which points are invalid
-
             cameras = [s for s in self._sensors.values() if isinstance(s, Camera)]
             self._sensor_culling = SensorRobotCulling(self.agent.robot.links, cameras, CLOUD_LOW, CLOUD_HIGH)
         with self._sensor_culling.hidden_out_of_sight():
