@@ -6,8 +6,9 @@ arm lies outside the workspace box whose points the observation keeps (``valid``
 points are flagged invalid). While the sensor cameras capture, :class:`SensorRobotCulling` hides each
 robot link whose bounding box lies, for every camera, outside its view frustum or outside its *sight
 hull* -- the convex hull of the camera's optical centre and the workspace box, which holds every ray
-from the camera to a point of the box -- and shows it again afterwards. Such a link can neither appear at a valid pixel nor hide one, and
-the scenes' lights cast no shadows (ManiSkill's ``enable_shadow`` is off), so every valid point's
+from the camera to a point of the box -- and shows it again afterwards. Such a link can neither
+appear at a valid pixel nor hide one, and the scenes' lights cast no shadows (ManiSkill's
+``enable_shadow`` is off; with shadows on, the env renders every link), so every valid point's
 position, colour and segmentation is the same as with the whole robot shown (the test compares the
 observations array for array, with the arm parked and with it over the pile). Invalid pixels may
 differ (the hidden links are missing from them). The human render camera behind ``render()`` and
@@ -161,12 +162,13 @@ class SensorRobotCulling:
 
     @contextmanager
     def hidden_out_of_sight(self) -> Iterator[int]:
-        """Within the block the links out of every camera's sight hull are hidden; yields how many."""
-        hide = [b for b, seen in zip(self.bodies, self.in_sight()) if not seen]
-        for b in hide:
+        """Within the block the visible links out of every camera's sight are hidden (their visibility
+        restored afterwards); yields how many."""
+        hide = [(b, b.visibility) for b, seen in zip(self.bodies, self.in_sight()) if not seen and b.visibility > 0]
+        for b, _ in hide:
             b.visibility = 0.0
         try:
             yield len(hide)
         finally:
-            for b in hide:
-                b.visibility = 1.0
+            for b, visibility in hide:
+                b.visibility = visibility

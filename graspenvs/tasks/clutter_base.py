@@ -166,7 +166,8 @@ class ClutterTableEnv(PileLayout, ContactQueries, BaseEnv):
     def _get_obs_sensor_data(self, apply_texture_transforms: bool = True) -> dict:
         """ManiSkill's sensor capture; with ``sensor_robot="culled"`` the robot links no sensor camera can see
         are hidden while it runs (:class:`~graspenvs.sensor_visuals.SensorRobotCulling`)."""
-        if self.sensor_robot == "full" or not self.scene.can_render():
+        # (with shadows, a hidden link's shadow could fall on a valid point: render every link then)
+        if self.sensor_robot == "full" or self.enable_shadow or not self.scene.can_render():
             return super()._get_obs_sensor_data(apply_texture_transforms)
         if self._sensor_culling is None:
             cameras = [s for s in self._sensors.values() if isinstance(s, Camera)]
