@@ -17,6 +17,7 @@ Example (the table in docs/results.md)::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
 import itertools
 import shlex
@@ -33,6 +34,7 @@ from eval.run import run_eval
 from eval.table import print_table4, provenance_lines, table4_markdown
 from grasp_models.registry import proposer_names
 from graspenvs.cases import REPORT_SPLITS, SPLITS
+from graspenvs.executor import make_executor
 from policies.registry import policy_names
 
 TASKS = ("pick", "place", "pickplace")
@@ -99,18 +101,25 @@ def matrix_command(a: argparse.Namespace) -> int:
                           if _cell_complete(out / name, task, split, a.runs, a.max_cases))
     t0 = time.perf_counter()
     summaries = []  # each over this invocation's episodes only (a cell holding more runs is cut to --runs)
-    for k, (task, split, policy, proposer, name) in enumerate(todo, 1):
-        print(f"[matrix {k}/{len(todo)}] {name}  ({time.perf_counter() - t0:.0f} s so far)", file=sys.stderr)
-        try:
-            summary = run_eval(EvalConfig(out=str(out / name), task=task, split=split, policy=policy, proposer=proposer,
-                                runs=a.runs, max_cases=a.max_cases, workers=a.workers,
-                                executor=a.executor, address=a.address,
-                                checkpoint=a.ppo_checkpoint if policy == "ppo" else None), code=code)
-            summaries.append({**summary, "result_dir": str(out / name)})
-        except KeyboardInterrupt:
-            print(f"\ninterrupted: finished cells and episodes are kept in {out}; re-run the same command "
-                  "to resume", file=sys.stderr)
-            return 130
+    executor = make_executor(a.executor, a.workers, a.address)
+    # one pool of local worker processes for every cell: each worker imports, sets up its renderer and
+    # loads the checkpoints once, not once per cell (it rebuilds only the env when the task or split
+    # changes); in-process and Ray executors have no pool to keep
+    keep = executor.kept_open() if hasattr(executor, "kept_open") else contextlib.nullcontext()
+    with keep:
+        for k, (task, split, policy, proposer, name) in enumerate(todo, 1):
+            print(f"[matrix {k}/{len(todo)}] {name}  ({time.perf_counter() - t0:.0f} s so far)", file=sys.stderr)
+            try:
+                summary = run_eval(EvalConfig(out=str(out / name), task=task, split=split, policy=policy,
+                                              proposer=proposer, runs=a.runs, max_cases=a.max_cases,
+                                              workers=a.workers, executor=a.executor, address=a.address,
+                                              checkpoint=a.ppo_checkpoint if policy == "ppo" else None),
+                                   code=code, executor=executor)
+                summaries.append({**summary, "result_dir": str(out / name)})
+            except KeyboardInterrupt:
+                print(f"\ninterrupted: finished cells and episodes are kept in {out}; re-run the same command "
+                      "to resume", file=sys.stderr)
+                return 130
     try:
         provenance_lines(summaries)
     except ValueError as e:

@@ -24,7 +24,7 @@ from eval.records import EpisodeLog, write_summary
 from eval.rollout import EpisodeSpec, run_job
 from eval.table import print_results
 from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE
-from graspenvs.executor import Job, make_executor
+from graspenvs.executor import Executor, Job, make_executor
 from graspenvs.objects import load_catalogue
 
 __all__ = ["run_eval"]
@@ -59,12 +59,14 @@ def _cases_digest(task: str, split: str, folder: str | None = None) -> str:
     return hashlib.sha256(case_file(task, split, folder).read_bytes()).hexdigest()
 
 
-def run_eval(args: EvalConfig, code: dict[str, Any] | None = None) -> dict[str, Any]:
+def run_eval(args: EvalConfig, code: dict[str, Any] | None = None, executor: Executor | None = None) -> dict[str, Any]:
     """Run (or resume) one evaluation; stream records to ``args.out``, print and return the summary.
 
     ``meta.json`` records the configuration and the provenance (:mod:`eval.provenance`; ``code``: the
     state of the code to record, default the imported packages'). Resuming a directory made with other
     settings, code, libraries or checkpoints raises ``ValueError`` naming both and what to do.
+    ``executor``: run the episodes there (e.g. a matrix's pool kept open across its cells); default one
+    made from ``args.executor`` / ``workers`` / ``address``.
     """
     out = Path(args.out)
     log = EpisodeLog(out)
@@ -107,7 +109,8 @@ def run_eval(args: EvalConfig, code: dict[str, Any] | None = None) -> dict[str, 
     todo = [Job(s.key, {"cfg": job_cfg, "spec": s.__dict__}) for s in specs if s.key not in done]
     if done:
         print(f"resuming {out}: {len(done)} episodes already recorded, {len(todo)} to run", file=sys.stderr)
-    executor = make_executor(args.executor, args.workers, args.address)
+    if executor is None:
+        executor = make_executor(args.executor, args.workers, args.address)
     t0 = time.perf_counter()
     with tqdm(total=len(specs), initial=len(specs) - len(todo), desc=f"{args.task}/{args.split}",
               unit="ep", file=sys.stderr, dynamic_ncols=True) as bar:

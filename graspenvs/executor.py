@@ -36,6 +36,7 @@ Workers start with the ``forkserver`` start method (``spawn`` where forkserver i
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import functools
 import multiprocessing as mp
 from collections.abc import Callable, Iterator, Sequence
@@ -113,21 +114,46 @@ class LocalProcessExecutor:
         self.initargs = tuple(initargs)
         self.start_method = start_method or default_start_method()
         self.max_tasks_per_child = max_tasks_per_child
+        self._kept: cf.ProcessPoolExecutor | None = None  # the pool kept between calls (kept_open)
+        self._keep = False
 
-    def map_unordered(self, fn: Callable[[Job], dict], jobs: Sequence[Job]) -> Iterator[dict]:
-        jobs = list(jobs)
-        if not jobs:
-            return
+    @contextlib.contextmanager
+    def kept_open(self) -> Iterator[LocalProcessExecutor]:
+        """Within the block, successive :meth:`map_unordered` calls share one pool of ``workers``
+        processes, so the workers' per-process state (imports, the renderer's first-frame set-up, loaded
+        checkpoints) is built once rather than once per call — e.g. the cells of a matrix. A call that
+        fails or is interrupted still stops its workers; the next call starts a new pool."""
+        self._keep = True
+        try:
+            yield self
+        finally:
+            self._keep = False
+            if self._kept is not None:
+                self._kept.shutdown(wait=True)
+                self._kept = None
+
+    def _pool(self, n_jobs: int) -> cf.ProcessPoolExecutor:
+        if self._kept is not None:
+            return self._kept
         kwargs: dict[str, Any] = {}
         if self.max_tasks_per_child is not None:
             kwargs["max_tasks_per_child"] = self.max_tasks_per_child
         pool = cf.ProcessPoolExecutor(
-            max_workers=min(self.workers, len(jobs)),
+            max_workers=self.workers if self._keep else min(self.workers, n_jobs),
             mp_context=mp.get_context(self.start_method),
             initializer=self.initializer,
             initargs=self.initargs,
             **kwargs,
         )
+        if self._keep:
+            self._kept = pool
+        return pool
+
+    def map_unordered(self, fn: Callable[[Job], dict], jobs: Sequence[Job]) -> Iterator[dict]:
+        jobs = list(jobs)
+        if not jobs:
+            return
+        pool = self._pool(len(jobs))
         clean = False
         try:
             futures = {pool.submit(fn, job): job for job in jobs}
@@ -145,10 +171,14 @@ class LocalProcessExecutor:
             clean = True
         finally:
             if clean:
-                pool.shutdown(wait=True)
+                if pool is not self._kept:
+                    pool.shutdown(wait=True)
             else:
                 # error / interrupt / abandoned generator: cancel what has not started and stop the
-                # workers now rather than let them finish episodes nobody will record
+                # workers now rather than let them finish episodes nobody will record (a kept pool
+                # too: the next call starts a fresh one)
+                if pool is self._kept:
+                    self._kept = None
                 procs = list((getattr(pool, "_processes", None) or {}).values())
                 pool.shutdown(wait=False, cancel_futures=True)
                 for p in procs:

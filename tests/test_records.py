@@ -262,6 +262,21 @@ def test_local_process_executor_error_names_key():
     assert "boom" in str(ei.value)
 
 
+def test_kept_open_pool_serves_successive_calls_and_survives_a_failed_one():
+    ex = LocalProcessExecutor(workers=2)
+    a, b = ({r["pid"] for r in ex.map_unordered(square_job, _jobs(4, sleep=0.05))} for _ in range(2))
+    assert not a & b  # without kept_open every call starts its own workers
+    with ex.kept_open():
+        first = {r["pid"] for r in ex.map_unordered(square_job, _jobs(4, sleep=0.05))}
+        second = {r["pid"] for r in ex.map_unordered(square_job, _jobs(4, sleep=0.05))}
+        assert len(first | second) <= 2  # the same (at most two) worker processes for both calls
+        with pytest.raises(JobError, match="bad"):
+            list(ex.map_unordered(square_job, [Job("bad", {"x": 0, "fail": True})]))
+        after = list(ex.map_unordered(square_job, _jobs(3)))  # a fresh pool after the failure
+        assert sorted(r["value"] for r in after) == [0, 1, 4] and not ({r["pid"] for r in after} & first)
+    assert ex._kept is None  # shut down at the end of the block
+
+
 def test_local_process_executor_abandoned_iteration_shuts_down():
     ex = LocalProcessExecutor(workers=2)
     it = ex.map_unordered(square_job, _jobs(6, sleep=0.2))
