@@ -111,7 +111,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
            "learning_curve.csv) on the held-out scenes and redraw its plot; --eval-episodes, --eval-seed and "
            "--baselines given with it replace the run's own (another held-out set: its results go to "
            "RUN/eval_ppo_seed{S}_n{N}/ and RUN/evaluation_seed{S}_n{N}.json, the run's own files stay)")
-    return ap.parse_args(argv)
+    args = ap.parse_args(argv)
+    if args.gamma is None:  # the task's discount (every caller of parse_args gets it: the trainer, the RL bench)
+        args.gamma = DEFAULT_GAMMA[args.task]
+    return args
 
 
 # ---------------------------------------------------------------------------- 1. envs
@@ -296,8 +299,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         meta = torch.load(run / "policy.pt", weights_only=True).get("meta", {})
         return finish(args, run, rows, float(meta.get("train_time_s", 0.0)), int(meta.get("env_steps", 0)))
     num_objects = args.num_objects or OBJECTS_PER_SCENE[(args.task, args.split)]
-    if args.gamma is None:
-        args.gamma = DEFAULT_GAMMA[args.task]
     warmup = args.critic_warmup if args.critic_warmup is not None else (2 if args.init == "bc" else 0)
     name = args.run_name or f"{args.task}_{args.init}_{dt.datetime.now(dt.UTC):%Y%m%dT%H%M%SZ}"
     run = Path(args.out) / name
