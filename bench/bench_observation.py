@@ -19,15 +19,8 @@ import numpy as np
 
 import graspenvs  # noqa: F401
 from graspenvs.cases import ENV_IDS, OBJECTS_PER_SCENE, SPLITS, TUNING_SPLIT, load_cases
+from graspenvs.gym_env import current_observation
 from graspenvs.threads import limit_blas_threads
-
-
-def _converter(env):
-    """The graspenvs wrapper's observation conversion (ManiSkill's dict → the documented arrays)."""
-    w = env
-    while not hasattr(w, "_convert"):
-        w = w.env
-    return w._convert
 
 
 def main() -> None:
@@ -53,9 +46,8 @@ def main() -> None:
             hidden.append(int((~culling.in_sight()).sum()))
             for _ in range(args.repeats):
                 for m, e in envs.items():
-                    convert = _converter(e)
                     t0 = time.perf_counter()
-                    convert(e.unwrapped.get_obs())
+                    current_observation(e)
                     times[m].append(time.perf_counter() - t0)
         med = {m: statistics.median(v) for m, v in times.items()}
         print(f"{task} / {args.split}, {len(hidden)} cases × {args.repeats}: full median {1e3 * med['full']:.1f} ms "

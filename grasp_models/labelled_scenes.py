@@ -64,12 +64,10 @@ def random_grasps(points: np.ndarray, seg: np.ndarray, n: int, rng: np.random.Ge
 
 def observe(env) -> dict[str, np.ndarray]:
     """The wrapper's numpy observation of the env as it is now, plus a camera index per point."""
-    from graspenvs.gym_env import GraspEnvWrapper
+    from graspenvs.gym_env import current_observation
 
-    base, wrapper = env.unwrapped, env
-    while not isinstance(wrapper, GraspEnvWrapper):
-        wrapper = wrapper.env
-    obs = wrapper._convert(base.get_obs())
+    base = env.unwrapped
+    obs = current_observation(env)
     n_cam = base.camera_width * base.camera_height
     obs["camera"] = (np.arange(len(obs["points"])) // n_cam).astype(np.int8)
     return obs

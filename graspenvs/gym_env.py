@@ -263,6 +263,15 @@ def camera_params(env: gym.Env) -> list[CameraParams]:
     return out
 
 
+def current_observation(env: gym.Env) -> dict[str, Any]:
+    """The graspenvs observation (the wrapper's numpy arrays) of the env as it is now, without stepping:
+    a fresh camera capture of the current state."""
+    wrapper = env
+    while not isinstance(wrapper, GraspEnvWrapper):
+        wrapper = wrapper.env
+    return wrapper._convert(env.unwrapped.get_obs())
+
+
 FORKED_SIMULATOR_MESSAGE = (
     "this process was forked from one that had built a graspenvs simulator, and SAPIEN's renderer does not "
     "survive fork (the first camera picture would never return). Start simulator processes with the "

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from graspenvs.gym_env import current_observation
 from graspenvs.sensor_visuals import frustum_planes, sight_planes
 
 
@@ -49,12 +50,9 @@ def test_culled_sensors_see_the_same_valid_points_parked_and_over_the_pile():
         # the arm reaching down over the pile (TCP ≈ 0.2 m above the table): more of it in sight
         for e in envs.values():
             e.unwrapped.agent.robot.set_qpos(np.array([0, 0.4, 0, -1.8, 0, 2.2, 0.785, 0.04, 0.04], np.float32))
-        reaching = {m: e.unwrapped.get_obs() for m, e in envs.items()}
-        wrapper = envs["full"]
-        while not hasattr(wrapper, "_convert"):
-            wrapper = wrapper.env
+        reaching = {m: current_observation(e) for m, e in envs.items()}
         assert culling.in_sight().sum() > sum(parked.values())
-        assert _same_valid_points(wrapper._convert(reaching["full"]), wrapper._convert(reaching["culled"]))
+        assert _same_valid_points(reaching["full"], reaching["culled"])
     finally:
         for e in envs.values():
             e.close()

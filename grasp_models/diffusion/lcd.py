@@ -51,12 +51,12 @@ class LocalDenoiser(nn.Module):
             # takes another BLAS kernel that rounds differently, and on a small block every row equals
             # the per-latent value (the proposals stay bit-identical, bench/dump_proposals.py).
             c = torch.nn.functional.silu(self.t_mlp(timestep_embedding(flat[:UNIFORM_ROWS], self.t_dim)))
-            for blk, att in zip(self.blocks, self.attn):
-                h = att(blk(h, modulation=blk.mod(c)[:1]), tokens)
+            mods = [blk.mod(c)[:1] for blk in self.blocks]
         else:
             c = torch.nn.functional.silu(self.t_mlp(timestep_embedding(t, self.t_dim)))
-            for blk, att in zip(self.blocks, self.attn):
-                h = att(blk(h, c), tokens)
+            mods = [blk.mod(c) for blk in self.blocks]
+        for blk, att, mod in zip(self.blocks, self.attn, mods):
+            h = att(blk(h, modulation=mod), tokens)
         return self.out(h)
 
 

@@ -39,11 +39,12 @@ from graspenvs.tasks.layout import PileLayout
 # Robot joint configurations (7 arm joints + 2 fingers, radians / metres).
 # READY: ManiSkill's Panda "rest" keyframe, hand above the pile pointing down; seeds the IK.
 READY_QPOS = np.array([0.0, np.pi / 8, 0.0, -5 * np.pi / 8, 0.0, 3 * np.pi / 4, np.pi / 4, 0.04, 0.04])
-# PARK: arm folded back towards its base, out of the cameras' view and of falling objects.
 # Observation points outside this box (world frame, m) are flagged invalid (the wrapper's ``valid``):
 # far floor, walls, the sky; the sensor-robot culling keeps every link that can reach into it.
 CLOUD_LOW = np.array([-0.50, -0.55, -0.02])
 CLOUD_HIGH = np.array([0.40, 0.55, 0.45])
+# PARK: arm folded back towards its base, clear of the pile and of falling objects (the cameras still
+# see the parked hand and fingers at the edge of the workspace: a few dozen valid points).
 PARK_QPOS = np.array([0.0, -0.9, 0.0, -2.9, 0.0, 2.0, np.pi / 4, 0.04, 0.04])
 ROBOT_BASE_POSE = sapien.Pose(p=[-0.615, 0.0, 0.0])
 # Removed objects wait here as kinematic bodies, far outside the cameras' view (metres).
