@@ -16,7 +16,7 @@ from typing import Any
 
 import sapien
 
-__all__ = ["entity", "is_kinematic", "rigid_bodies", "scene_object", "set_kinematic"]
+__all__ = ["entity", "is_kinematic", "rigid_bodies", "scene_object", "set_can_sleep", "set_kinematic"]
 
 
 def scene_object(struct: Any) -> Any:
@@ -40,6 +40,21 @@ def set_kinematic(actor: Any, kinematic: bool) -> None:
     """Make an actor kinematic (unmoved by physics, e.g. parked out of view) or dynamic again."""
     for body in rigid_bodies(actor):
         body.kinematic = kinematic
+
+
+def set_can_sleep(actor: Any, can_sleep: bool) -> None:
+    """Let PhysX put an actor to sleep when it is nearly still (the default threshold of new bodies),
+    or wake it and keep it awake (threshold 0).
+
+    An object held still between the fingers falls asleep within a second, and a sleeping body is
+    frozen where it is: a grip too weak to hold the object then looks like a hold until the next arm
+    motion wakes it and it falls at once (docs/platform.md, "Sleeping objects in the hand").
+    """
+    threshold = sapien.physx.get_body_config().sleep_threshold if can_sleep else 0.0
+    for body in rigid_bodies(actor):
+        body.sleep_threshold = threshold
+        if not can_sleep:
+            body.wake_up()
 
 
 def is_kinematic(actor: Any) -> bool:

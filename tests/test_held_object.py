@@ -109,3 +109,37 @@ def test_the_carry_clears_a_lying_reference_beside_the_spot(env):
     moved = np.linalg.norm(base.objects[bottle].pose.p[0].numpy()[:2] - before[:2])
     assert moved < 0.01, f"the bottle was pushed {moved:.3f} m"
     assert terminated and info["success"], info["verdict"]
+
+
+def test_a_held_object_stays_awake_until_it_is_let_go(env):
+    """PhysX puts a still body to sleep within a second; asleep between still fingers, an object is
+    frozen, and the next motion wakes it with its contacts reset. A held object is kept awake, and may
+    sleep again once placed."""
+    from graspenvs.sapien_handles import rigid_bodies
+
+    env.reset(seed=0, options={"scene": offset_scene()})
+    base = env.unwrapped
+    _, _, _, _, info = env.step(top_down_action(BOX_XY[0] + OFFSET, BOX_XY[1], 0.02, 0.078))
+    assert info["phase"] == "place" and info["held_index"] == 0, info
+    body = rigid_bodies(base.objects[0])[0]
+    for _ in range(300):  # 3 s at 100 Hz with the arm still: long enough for PhysX to put it to sleep
+        base.scene.step()
+    assert not body.is_sleeping and 0 in base.objects_between_fingers()
+    env.step(np.array([*REF_XY, REF_H, *yaw_quat_wxyz(0.0), 0.0], dtype=np.float32))
+    assert base.held is None and body.sleep_threshold > 0.0
+
+
+def test_a_grasp_that_held_through_the_settle_does_not_let_go_when_the_carry_starts():
+    """Fresh seen scene 1 700 044, the white mug taken by the grasp the oracle chose there: it held
+    through the settle after the lift only because it had fallen asleep in the hand, and dropped at the
+    place's first control step when the arm woke it (before held objects were kept awake)."""
+    e = gym.make("graspenvs/ClutterPickPlace-v0", num_objects=15)
+    try:
+        e.reset(seed=1_700_044)
+        grasp = [0.13545, -0.16954, 0.06428, 0.07826, -0.67164, 0.73518, -0.04772, 0.07910]
+        _, _, _, _, info = e.step(np.array(grasp, dtype=np.float32))
+        assert info["phase"] == "place" and info["held_index"] == 4, info
+        _, _, terminated, _, info = e.step(np.array([-0.26669, 0.05155, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0], dtype=np.float32))
+        assert terminated and info["place_failure_reason"] != "dropped", info["place_failure_reason"]
+    finally:
+        e.close()

@@ -29,7 +29,7 @@ from graspenvs.actors import build_object
 from graspenvs.grasp_primitive import pose_action_space
 from graspenvs.motion import ArmPlanner, JointDrives
 from graspenvs.objects import load_catalogue
-from graspenvs.sapien_handles import is_kinematic, set_kinematic
+from graspenvs.sapien_handles import is_kinematic, set_can_sleep, set_kinematic
 from graspenvs.scene import ClutterScene
 from graspenvs.sensor_visuals import SENSOR_ROBOT_MODES, SensorRobotCulling
 from graspenvs.task_info import Phase, TaskInfo
@@ -226,7 +226,7 @@ class ClutterTableEnv(PileLayout, ContactQueries, BaseEnv):
             self._set_kinematic(i, True)
         self._task_ready = False
         self.removed: set[int] = set()
-        self.held: int | None = None  # scene object index held in the hand (place tasks)
+        self.held = None  # scene object index held in the hand (place tasks)
         self.executed_action: list[float] | None = None  # the last step's action as executed
         self.attempts = 0  # planning steps (see TaskInfo)
         self.lifted_history: list[int] = []  # objects lifted out by grasps, in order
@@ -438,6 +438,22 @@ class ClutterTableEnv(PileLayout, ContactQueries, BaseEnv):
 
     def _parking_pose(self, i: int) -> sapien.Pose:
         return sapien.Pose(p=(PARKING_ORIGIN + [0.3 * i, 0.0, 0.0]).tolist())
+
+    @property
+    def held(self) -> int | None:
+        """Scene object index held in the hand (place tasks), or None. A held object is kept awake
+        (:func:`~graspenvs.sapien_handles.set_can_sleep`): asleep, a grip too weak to hold it would
+        pass the checks after the lift and let go only when the carry starts."""
+        return self._held
+
+    @held.setter
+    def held(self, i: int | None) -> None:
+        old = getattr(self, "_held", None)
+        if old is not None and old != i and old < len(self.objects):
+            set_can_sleep(self.objects[old], True)
+        if i is not None:
+            set_can_sleep(self.objects[i], False)
+        self._held = i
 
     def _set_kinematic(self, i: int, kinematic: bool) -> None:
         set_kinematic(self.objects[i], kinematic)
