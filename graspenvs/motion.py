@@ -52,30 +52,43 @@ def min_jerk_path(q0: torch.Tensor, q1: torch.Tensor, peak_speed: float, dt: flo
     return [q0 + (q1 - q0) * float(x) for x in s]
 
 
+def within_limits(q: torch.Tensor, limits: torch.Tensor) -> torch.Tensor | None:
+    """``q`` (rad) with each joint outside ``limits`` ((n, 2) rad) turned by ±2π into them, or None when
+    a joint cannot be brought inside."""
+    low, high = limits[:, 0], limits[:, 1]
+    two_pi = 2.0 * np.pi
+    q = torch.where(q > high, q - two_pi, torch.where(q < low, q + two_pi, q))
+    return q if bool(torch.all((q >= low) & (q <= high))) else None
+
+
 @dataclass
 class ArmPlanner:
     """IK for the Panda TCP (``panda_hand_tcp``) in the world frame."""
 
     kinematics: Kinematics
     root_pose: Pose  # robot base pose in the world
+    limits: torch.Tensor | None = None  # (7, 2) arm joint limits (rad); None: not checked
 
     @classmethod
     def for_agent(cls, agent) -> ArmPlanner:
         arm = agent.controller.controllers["arm"]
         kin = Kinematics(agent.urdf_path, agent.ee_link_name, agent.robot, arm.active_joint_indices)
-        return cls(kin, agent.robot.pose)
+        return cls(kin, agent.robot.pose, agent.robot.get_qlimits()[0, arm.active_joint_indices].clone())
 
     def ik(self, position: np.ndarray, rotation: np.ndarray, q_seed: torch.Tensor) -> torch.Tensor | None:
         """Arm joints (7,) putting the TCP at ``position`` (m) with ``rotation`` (3×3), or None.
 
-        ``q_seed`` is the full robot qpos (1, 9) the solver starts from.
+        ``q_seed`` is the full robot qpos (1, 9) the solver starts from. pinocchio's solver ignores the
+        joint limits: a joint past its limit is turned by a full turn (2π, the same pose) when that brings
+        it inside, and the solution is refused (None) when it does not — a drive cannot follow a target
+        past its limit, and the hand would end elsewhere (e.g. the wrist joint of a place turned 180°).
         """
         q = matrix_to_quat_wxyz(rotation)
         target = self.root_pose.inv() * Pose.create(sapien.Pose(p=np.asarray(position, np.float32), q=q))
         sol = self.kinematics.compute_ik(target, q_seed)
         if sol is None:
             return None
-        return sol[0]
+        return sol[0] if self.limits is None else within_limits(sol[0], self.limits)
 
     def solve_path(self, positions: np.ndarray, rotation: np.ndarray, q_seed: torch.Tensor,
                    max_step: float = 0.6) -> list[torch.Tensor] | None:

@@ -15,8 +15,9 @@ the held object's pose estimated again from a fresh camera capture and the desce
 straight descent, slowing to ``SLOW_SPACING`` per control step for the last ``SLOW_HEIGHT``, that
 stops as soon as the held object presses on anything but the fingers (``CONTACT_FORCE``) or its
 lowest point is ``RELEASE_DEPTH`` below the target surface; open; retreat straight back up. The 180°
-twin yaw is tried when the requested one is out of reach (it changes the object's heading, not where
-it lands). The env then parks the arm and lets the scene settle; the relation is judged on the
+twin yaw is tried when the requested one is out of reach, and the quarter turns when the hand would
+come down on an object the cameras see (:mod:`graspenvs.hand_clearance`): they change the object's
+heading, not where it lands. The env then parks the arm and lets the scene settle; the relation is judged on the
 settled poses (:mod:`graspenvs.relations`).
 """
 
@@ -37,6 +38,7 @@ from graspenvs.grasp_primitive import (
     WORKSPACE_LOW,
     split_pose_action,
 )
+from graspenvs.hand_clearance import descent_hits, hand_boxes
 from graspenvs.held_object import HeldPose
 from graspenvs.motion import gripper_action, min_jerk_path, straight_line
 
@@ -47,6 +49,8 @@ APPROACH_HEIGHT = 0.15     # m above the release point where the carry ends and 
 #                            starts: the carry is a joint-space move whose hand path is not straight, and
 #                            at 8 cm it could sweep a lying bottle or box beside the spot (often the
 #                            reference itself) out of place before the descent
+CLEARANCE_ABOVE_SURFACE = 0.01  # m: scene points this far above the target surface count as obstacles
+#                                 for the hand's descent (lower ones are the surface it stops on)
 CONTACT_FORCE = 1.0        # N on the held object from anything but the fingers ⇒ stop and release
 DESCENT_SPACING = 0.01     # m between descent waypoints (one per 20 Hz control step: 0.2 m/s)
 SLOW_HEIGHT = 0.03         # m above the expected contact where the descent slows down ...
@@ -134,9 +138,12 @@ def _descent_line(above: np.ndarray, release: np.ndarray) -> np.ndarray:
 
 
 def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = None):
-    """Joint paths (rise, above, descent) for the place or its 180° twin yaw, or None if unreachable.
+    """Joint paths (rise, above, descent) for the place, or None if unreachable.
 
-    ``held_pose`` (default: ``env.held_pose_estimate(held)``) says where the held object is now.
+    ``held_pose`` (default: ``env.held_pose_estimate(held)``) says where the held object is now. The
+    requested yaw is tried first, then its 180° twin; when the hand coming down at the reachable one(s)
+    would pass through an object of the last observation (:mod:`graspenvs.hand_clearance`), the quarter
+    turns are tried too, and the first clear one is taken (none clear: the first reachable).
     Returns ``(rise, above_q, above, descent, R)`` with ``R`` the hand rotation of the carry.
     """
     planner, q_now = env.planner, env.agent.robot.get_qpos().clone()
@@ -144,7 +151,10 @@ def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = 
     p_tcp = tcp.p[0].numpy().astype(np.float64)
     R_hold = Rotation.from_quat(tcp.q[0].numpy()[[1, 2, 3, 0]]).as_matrix()
     held_pose = env.held_pose_estimate(held) if held_pose is None else held_pose
-    for yaw in (place.yaw, place.yaw + np.pi):
+    obstacles = _obstacles(env, float(place.position[2]))
+    boxes = hand_boxes(env.agent) if len(obstacles) else []
+
+    def plan(yaw: float):
         Rz = _rot_z(yaw)
         R = Rz @ R_hold
         release = _release_point(place.position[:2], float(place.position[2]), p_tcp, held_pose, Rz)
@@ -154,18 +164,47 @@ def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = 
         if above[2] > p_tcp[2] + 0.01:
             rise = planner.solve_path(straight_line(p_tcp, np.array([*p_tcp[:2], above[2]])), R_hold, q_now)
             if rise is None:
-                continue
+                return None
             seed[0, :7] = rise[-1]
         above_q = planner.ik(above, R, seed)
         if above_q is None:
-            continue
+            return None
         seed = seed.clone()
         seed[0, :7] = above_q
         descent = planner.solve_path(_descent_line(above, release), R, seed)
         if descent is None:
-            continue
+            return None
         return rise, above_q, above, descent, R
-    return None
+
+    def clear(found) -> bool:
+        _, _, above, _, R = found
+        drop = APPROACH_HEIGHT + RELEASE_DEPTH
+        return not boxes or descent_hits(obstacles, boxes, R, above - [0.0, 0.0, drop], drop) == 0
+
+    first = None
+    for yaw in (place.yaw, place.yaw + np.pi):
+        found = plan(yaw)
+        if found is not None and clear(found):
+            return found
+        first = found if first is None else first
+    if first is None:
+        return None
+    for yaw in (place.yaw + 0.5 * np.pi, place.yaw - 0.5 * np.pi):
+        found = plan(yaw)
+        if found is not None and clear(found):
+            return found
+    return first
+
+
+def _obstacles(env, surface: float) -> np.ndarray:
+    """Points (world, m) of the objects on the table in the last observation's cloud that rise more than
+    ``CLEARANCE_ABOVE_SURFACE`` above ``surface``: what a hand lowered to release there could hit (the
+    surface itself is where the descent stops). Empty without an observation."""
+    cloud = env.last_pointcloud
+    if cloud is None:
+        return np.zeros((0, 3))
+    pts = np.concatenate([env.points_of(j, cloud) for j in env.on_table()] or [np.zeros((0, 3))])
+    return pts[pts[:, 2] > surface + CLEARANCE_ABOVE_SURFACE]
 
 
 def _reaim_descent(env, held: int, place: PlaceAction, R: np.ndarray, descent: list):
