@@ -15,9 +15,9 @@ the held object's pose estimated again from a fresh camera capture and the desce
 straight descent, slowing to ``SLOW_SPACING`` per control step for the last ``SLOW_HEIGHT``, that
 stops as soon as the held object presses on anything but the fingers (``CONTACT_FORCE``) or its
 lowest point is ``RELEASE_DEPTH`` below the target surface; open; retreat straight back up. The 180°
-twin yaw is tried when the requested one is out of reach, and the quarter turns when the hand would
-come down on an object the cameras see (:mod:`graspenvs.hand_clearance`): they change the object's
-heading, not where it lands. The env then parks the arm and lets the scene settle; the relation is judged on the
+twin yaw is tried when the requested one is out of reach, and the quarter turns when both are or the
+hand would come down on an object the cameras see (:mod:`graspenvs.hand_clearance`): they change the
+object's heading, not where it lands. The env then parks the arm and lets the scene settle; the relation is judged on the
 settled poses (:mod:`graspenvs.relations`).
 """
 
@@ -141,9 +141,9 @@ def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = 
     """Joint paths (rise, above, descent) for the place, or None if unreachable.
 
     ``held_pose`` (default: ``env.held_pose_estimate(held)``) says where the held object is now. The
-    requested yaw is tried first, then its 180° twin; when the hand coming down at the reachable one(s)
-    would pass through an object of the last observation (:mod:`graspenvs.hand_clearance`), the quarter
-    turns are tried too, and the first clear one is taken (none clear: the first reachable).
+    requested yaw is tried first, then its 180° twin; when neither is reachable, or the hand coming down
+    at them would pass through an object of the last observation (:mod:`graspenvs.hand_clearance`), the
+    quarter turns too. The first reachable and clear one is taken (none clear: the first reachable).
     Returns ``(rise, above_q, above, descent, R)`` with ``R`` the hand rotation of the carry.
     """
     planner, q_now = env.planner, env.agent.robot.get_qpos().clone()
@@ -182,17 +182,11 @@ def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = 
         return not boxes or descent_hits(obstacles, boxes, R, above - [0.0, 0.0, drop], drop) == 0
 
     first = None
-    for yaw in (place.yaw, place.yaw + np.pi):
-        found = plan(yaw)
+    for yaw in place.yaw + np.array([0.0, np.pi, 0.5 * np.pi, -0.5 * np.pi]):
+        found = plan(float(yaw))
         if found is not None and clear(found):
             return found
         first = found if first is None else first
-    if first is None:
-        return None
-    for yaw in (place.yaw + 0.5 * np.pi, place.yaw - 0.5 * np.pi):
-        found = plan(yaw)
-        if found is not None and clear(found):
-            return found
     return first
 
 
