@@ -143,3 +143,24 @@ def test_a_grasp_that_held_through_the_settle_does_not_let_go_when_the_carry_sta
         assert terminated and info["place_failure_reason"] != "dropped", info["place_failure_reason"]
     finally:
         e.close()
+
+
+def test_the_hand_does_not_come_down_on_a_tall_neighbour_of_the_reference():
+    """Validation case place_val_04: the object goes on a chocolate box with a 17 cm white bottle beside
+    it. Lowered as held, the hand (21 cm along its closing axis) came down on the bottle, which pushed
+    the arm 8 cm sideways and the object landed off the box; the place turns the hand a quarter."""
+    from graspenvs.cases import load_cases
+
+    case = next(c for c in load_cases("place", "val") if c.case_id == "place_val_04")
+    e = gym.make("graspenvs/ClutterPlace-v0", split="val")
+    try:
+        e.reset(seed=0, options={"scene": case})
+        base = e.unwrapped
+        box = case.reference_indices[0]
+        v = base.object_vertices(box)
+        centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+        _, _, terminated, _, info = e.step(np.array([*centre[:2], v[:, 2].max(), *yaw_quat_wxyz(0.0), 0.0],
+                                                    dtype=np.float32))
+        assert terminated and info["success"], info["verdict"]
+    finally:
+        e.close()

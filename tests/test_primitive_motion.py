@@ -107,3 +107,23 @@ def test_min_jerk_path_ends_still_and_keeps_the_peak_speed():
     assert speed.max() <= 1.0 + 1e-6 and speed[0] < 0.05 and speed[-1] < 0.05  # starts and stops gently
     assert torch.all(steps[1:, 1] >= steps[:-1, 1])  # no overshoot: every joint moves one way
     assert len(min_jerk_path(q0, q0 + 1e-4, peak_speed=1.0, dt=0.05, min_steps=10)) == 10
+
+
+def test_ik_solutions_are_brought_inside_the_joint_limits_or_refused(small_env):
+    from graspenvs.motion import within_limits
+
+    limits = torch.tensor([[-2.9, 2.9], [-1.8, 1.8]])
+    turned = within_limits(torch.tensor([-3.6, 0.5]), limits)  # -3.6 rad + 2π = 2.68 rad: the same pose
+    assert turned is not None and torch.allclose(turned, torch.tensor([2.0 * np.pi - 3.6, 0.5]))
+    assert within_limits(torch.tensor([0.0, 2.5]), limits) is None  # 2.5 − 2π is past the low limit too
+    small_env.reset(seed=0)
+    base = small_env.unwrapped
+    planner, lim = base.planner, base.planner.limits
+    tcp = base.agent.tcp.pose
+    p = tcp.p[0].numpy().astype(np.float64)
+    from scipy.spatial.transform import Rotation
+    R = Rotation.from_quat(tcp.q[0].numpy()[[1, 2, 3, 0]]).as_matrix()
+    q_now = base.agent.robot.get_qpos().clone()
+    for yaw in np.radians([0, 90, 180, 270]):  # turning the hand about world z drives the wrist joint far
+        q = planner.ik(p, Rotation.from_euler("z", yaw).as_matrix() @ R, q_now)
+        assert q is None or bool(torch.all((q >= lim[:, 0]) & (q <= lim[:, 1]))), (yaw, q)

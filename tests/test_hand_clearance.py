@@ -1,0 +1,34 @@
+"""The hand's collision boxes read from the robot, and the descent test against scene points."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from graspenvs.hand_clearance import descent_hits, hand_boxes
+
+
+def test_the_hand_boxes_span_the_panda_hand_in_the_tcp_frame(small_env):
+    small_env.reset(seed=0)
+    boxes = hand_boxes(small_env.unwrapped.agent)
+    low = np.min([b[0] for b in boxes], axis=0)
+    high = np.max([b[1] for b in boxes], axis=0)
+    # the hand body is 21 cm along the closing axis (y) and 6 cm across (x; the wrist link 9 cm), and all
+    # of it lies behind the finger tips (TCP +z is the approach direction), the wrist 16 cm behind
+    assert 0.095 < -low[1] < 0.115 and 0.095 < high[1] < 0.115, (low, high)
+    assert 0.03 < high[0] < 0.05 and 0.03 < -low[0] < 0.05, (low, high)
+    assert 0.0 < high[2] < 0.02 and -0.17 < low[2] < -0.15, (low, high)
+
+
+def test_a_descent_hits_the_points_under_the_hand_and_not_those_beside_it():
+    boxes = [(np.array([-0.03, -0.10, -0.13]), np.array([0.03, 0.10, -0.04]))]  # a hand body, TCP frame
+    top_down = np.diag([1.0, -1.0, -1.0])  # TCP +z points down, y along world -y
+    release = np.array([0.0, 0.0, 0.05])
+    # a can top 10 cm tall, 8 cm beside the release along the closing axis: under the hand on the way down
+    can = np.array([[0.0, 0.08, 0.10], [0.01, 0.07, 0.10]])
+    assert descent_hits(can, boxes, top_down, release, 0.15) == 2
+    quarter = Rotation.from_euler("z", 90, degrees=True).as_matrix() @ top_down
+    assert descent_hits(can, boxes, quarter, release, 0.15) == 0
+    # a point lower than the hand's lowest box at the release is never reached
+    assert descent_hits(np.array([[0.0, 0.08, 0.02]]), boxes, top_down, release, 0.15) == 0
+    assert descent_hits(np.zeros((0, 3)), boxes, top_down, release, 0.15) == 0
