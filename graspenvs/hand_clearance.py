@@ -58,6 +58,10 @@ def descent_hits(points: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray]],
         return 0
     low = np.array([b[0] for b in boxes]) - CLEARANCE_MARGIN
     high = np.array([b[1] for b in boxes]) + CLEARANCE_MARGIN
+    # a point a box can reach lies within the boxes' farthest corner of the TCP, which moves straight up:
+    # horizontally that close to the release point (the others are left out before the sweep)
+    reach = float(np.max(np.linalg.norm(np.stack([np.abs(low), np.abs(high)]).max(axis=0), axis=1)))
+    points = points[np.linalg.norm(points[:, :2] - release[:2], axis=1) <= reach]
     hit = np.zeros(len(points), bool)
     for s in np.arange(0.0, height + SWEEP_STEP / 2, SWEEP_STEP):
         local = (points - (release + [0.0, 0.0, s])) @ rotation  # (N, 3) in the TCP frame at this height

@@ -69,6 +69,9 @@ class ArmPlanner:
     root_pose: Pose  # robot base pose in the world
     limits: torch.Tensor | None = None  # (7, 2) arm joint limits (rad); None: not checked
 
+    def __post_init__(self) -> None:
+        self._world_to_root = self.root_pose.inv()  # the robot does not move: inverted once, not per IK
+
     @classmethod
     def for_agent(cls, agent) -> ArmPlanner:
         arm = agent.controller.controllers["arm"]
@@ -83,8 +86,10 @@ class ArmPlanner:
         it inside, and the solution is refused (None) when it does not — a drive cannot follow a target
         past its limit, and the hand would end elsewhere (e.g. the wrist joint of a place turned 180°).
         """
-        q = matrix_to_quat_wxyz(rotation)
-        target = self.root_pose.inv() * Pose.create(sapien.Pose(p=np.asarray(position, np.float32), q=q))
+        return self._ik(position, matrix_to_quat_wxyz(rotation), q_seed)
+
+    def _ik(self, position: np.ndarray, q_wxyz: np.ndarray, q_seed: torch.Tensor) -> torch.Tensor | None:
+        target = self._world_to_root * Pose.create(sapien.Pose(p=np.asarray(position, np.float32), q=q_wxyz))
         sol = self.kinematics.compute_ik(target, q_seed)
         if sol is None:
             return None
@@ -98,9 +103,10 @@ class ArmPlanner:
         "straight" segment that would swing the arm through the pile, so such a path is rejected.
         """
         q = q_seed.clone()
+        q_wxyz = matrix_to_quat_wxyz(rotation)  # one hand rotation along the whole path
         out: list[torch.Tensor] = []
         for p in positions:
-            sol = self.ik(p, rotation, q)
+            sol = self._ik(p, q_wxyz, q)
             if sol is None:
                 return None
             prev = out[-1] if out else q_seed[0, : sol.shape[0]]

@@ -197,7 +197,7 @@ def _obstacles(env, surface: float) -> np.ndarray:
     cloud = env.last_pointcloud
     if cloud is None:
         return np.zeros((0, 3))
-    pts = np.concatenate([env.points_of(j, cloud) for j in env.on_table()] or [np.zeros((0, 3))])
+    pts = env.points_of(env.on_table(), cloud)
     return pts[pts[:, 2] > surface + CLEARANCE_ABOVE_SURFACE]
 
 

@@ -32,3 +32,14 @@ def test_a_descent_hits_the_points_under_the_hand_and_not_those_beside_it():
     # a point lower than the hand's lowest box at the release is never reached
     assert descent_hits(np.array([[0.0, 0.08, 0.02]]), boxes, top_down, release, 0.15) == 0
     assert descent_hits(np.zeros((0, 3)), boxes, top_down, release, 0.15) == 0
+
+
+def test_points_of_several_objects_are_theirs_together(small_env):
+    small_env.reset(seed=0)
+    base = small_env.unwrapped
+    cloud = base.last_pointcloud
+    objects = base.on_table()[:3]
+    together = base.points_of(objects, cloud)
+    one_by_one = [base.points_of(i, cloud) for i in objects]
+    assert len(together) == sum(map(len, one_by_one)) > 0
+    assert np.allclose(np.sort(together, axis=0), np.sort(np.concatenate(one_by_one), axis=0))

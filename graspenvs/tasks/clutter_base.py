@@ -12,6 +12,7 @@ Tasks subclass it and fill in the hooks.
 from __future__ import annotations
 
 import gc
+from collections.abc import Collection
 
 import numpy as np
 import sapien
@@ -394,11 +395,13 @@ class ClutterTableEnv(PileLayout, ContactQueries, BaseEnv):
         ``segmentation``); ~40–90 ms on a CPU. Physics is not touched."""
         return sensor_data_to_pointcloud(self._get_obs_with_sensor_data({}), self._sensors)["pointcloud"]
 
-    def points_of(self, i: int, pointcloud: dict) -> np.ndarray:
-        """(N, 3) world-frame points (m) of scene object ``i`` in ``pointcloud`` (by its segmentation)."""
+    def points_of(self, i: int | Collection[int], pointcloud: dict) -> np.ndarray:
+        """(N, 3) world-frame points (m) of scene object ``i``, or of all the objects in ``i``, in
+        ``pointcloud`` (by its segmentation; in the cloud's order)."""
         xyzw = pointcloud["xyzw"][0].cpu().numpy()
         seg = self.segmentation_to_index(pointcloud["segmentation"][0, :, 0].cpu().numpy())
-        return xyzw[(seg == i) & (xyzw[:, 3] > 0), :3].astype(np.float64)
+        mine = seg == i if isinstance(i, (int, np.integer)) else np.isin(seg, list(i))
+        return xyzw[mine & (xyzw[:, 3] > 0), :3].astype(np.float64)
 
     def control_step(self, arm_qpos, gripper: float) -> None:
         """One 20 Hz control step: joint targets for the 7 arm joints (rad) + a normalised gripper action.
