@@ -17,8 +17,8 @@ stops as soon as the held object presses on anything but the fingers (``CONTACT_
 lowest point is ``RELEASE_DEPTH`` below the target surface; open; retreat straight back up. The 180°
 twin yaw is tried when the requested one is out of reach, and the quarter turns when both are or the
 hand would come down on an object the cameras see (:mod:`graspenvs.hand_clearance`): they change the
-object's heading, not where it lands. The env then parks the arm and lets the scene settle; the relation is judged on the
-settled poses (:mod:`graspenvs.relations`).
+object's heading, not where it lands. The env then parks the arm and lets the scene settle; the
+relation is judged on the settled poses (:mod:`graspenvs.relations`).
 """
 
 from __future__ import annotations

@@ -46,9 +46,10 @@ def set_can_sleep(actor: Any, can_sleep: bool) -> None:
     """Let PhysX put an actor to sleep when it is nearly still (the default threshold of new bodies),
     or wake it and keep it awake (threshold 0).
 
-    An object held still between the fingers falls asleep within a second, and a sleeping body is
-    frozen where it is: a grip too weak to hold the object then looks like a hold until the next arm
-    motion wakes it and it falls at once (docs/platform.md, "Sleeping objects in the hand").
+    An object held still between the fingers falls asleep within a second; asleep it is frozen where it
+    is, and the next arm motion wakes it with its contacts rebuilt — some grips that held it through the
+    lift then let go at once, grips that hold it when it stays awake (docs/platform.md, "Sleeping
+    objects in the hand").
     """
     threshold = sapien.physx.get_body_config().sleep_threshold if can_sleep else 0.0
     for body in rigid_bodies(actor):

@@ -445,8 +445,8 @@ class ClutterTableEnv(PileLayout, ContactQueries, BaseEnv):
     @property
     def held(self) -> int | None:
         """Scene object index held in the hand (place tasks), or None. A held object is kept awake
-        (:func:`~graspenvs.sapien_handles.set_can_sleep`): asleep, a grip too weak to hold it would
-        pass the checks after the lift and let go only when the carry starts."""
+        (:func:`~graspenvs.sapien_handles.set_can_sleep`): asleep in the still hand, it was woken by the
+        carry's first step with its contacts rebuilt, and some grips let go then."""
         return self._held
 
     @held.setter
