@@ -67,7 +67,7 @@ class ArmPlanner:
 
     kinematics: Kinematics
     root_pose: Pose  # robot base pose in the world
-    limits: torch.Tensor | None = None  # (7, 2) arm joint limits (rad); None: not checked
+    limits: torch.Tensor  # (7, 2) arm joint limits (rad)
 
     def __post_init__(self) -> None:
         self._world_to_root = self.root_pose.inv()  # the robot does not move: inverted once, not per IK
@@ -93,7 +93,7 @@ class ArmPlanner:
         sol = self.kinematics.compute_ik(target, q_seed)
         if sol is None:
             return None
-        return sol[0] if self.limits is None else within_limits(sol[0], self.limits)
+        return within_limits(sol[0], self.limits)
 
     def solve_path(self, positions: np.ndarray, rotation: np.ndarray, q_seed: torch.Tensor,
                    max_step: float = 0.6) -> list[torch.Tensor] | None:

@@ -124,6 +124,8 @@ def test_ik_solutions_are_brought_inside_the_joint_limits_or_refused(small_env):
     from scipy.spatial.transform import Rotation
     R = Rotation.from_quat(tcp.q[0].numpy()[[1, 2, 3, 0]]).as_matrix()
     q_now = base.agent.robot.get_qpos().clone()
-    for yaw in np.radians([0, 90, 180, 270]):  # turning the hand about world z drives the wrist joint far
+    # turning the parked hand about world z drives the wrist joint far: at 195° and 210° pinocchio's
+    # solution puts it past +2.90 rad (3.18, 2.96), where no full turn brings it inside
+    for yaw in np.radians([0, 90, 180, 195, 210, 270]):
         q = planner.ik(p, Rotation.from_euler("z", yaw).as_matrix() @ R, q_now)
         assert q is None or bool(torch.all((q >= lim[:, 0]) & (q <= lim[:, 1]))), (yaw, q)
