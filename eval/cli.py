@@ -178,15 +178,19 @@ def run_command(a: argparse.Namespace) -> int:
         args = EvalConfig(**{**kwargs, "proposer_set": parse_assignments(kwargs["proposer_set"])})
     except ValueError as e:
         raise SystemExit(f"graspenvs-eval: --{e}") from None
-    from graspenvs.executor import JobError
+    from graspenvs.executor import CtrlCWatch, JobError
 
+    interrupted = f"\ninterrupted: finished episodes are in {args.out}/episodes.jsonl; re-run the same command to resume"
     try:
-        run_eval(args)
+        with CtrlCWatch() as ctrl_c:
+            run_eval(args)
     except KeyboardInterrupt:
-        print(f"\ninterrupted: finished episodes are in {args.out}/episodes.jsonl; "
-              "re-run the same command to resume", file=sys.stderr)
+        print(interrupted, file=sys.stderr)
         return 130
     except JobError as e:
+        if ctrl_c.seen:  # Ctrl-C inside a simulator call, surfaced as the job's error
+            print(interrupted, file=sys.stderr)
+            return 130
         print(f"\ngraspenvs-eval: {e}\nfinished episodes are in {args.out}/episodes.jsonl; "
               "re-run the same command to resume (only the missing episodes run)", file=sys.stderr)
         return 1

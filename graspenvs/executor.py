@@ -39,11 +39,13 @@ import concurrent.futures as cf
 import contextlib
 import functools
 import multiprocessing as mp
+import signal
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, final, runtime_checkable
 
-__all__ = ["Executor", "InProcessExecutor", "Job", "JobError", "LocalProcessExecutor", "RayExecutor", "default_start_method",
+__all__ = ["CtrlCWatch", "Executor", "InProcessExecutor", "Job", "JobError", "LocalProcessExecutor", "RayExecutor", "default_start_method",
            "make_executor", "map_workers"]
 
 
@@ -71,6 +73,33 @@ class Executor(Protocol):
 
         A job's exception is raised as :class:`JobError` naming the job key."""
         ...
+
+
+@final
+class CtrlCWatch:
+    """While active, remembers whether Ctrl-C (SIGINT) arrived, and raises ``KeyboardInterrupt`` as usual.
+
+    A Ctrl-C that lands inside a simulator or torch call can surface as another exception (wrapped in
+    :class:`JobError`); ``seen`` tells the caller the run was interrupted all the same. Outside the
+    main thread (where signal handlers cannot be set) it watches nothing.
+    """
+
+    def __init__(self) -> None:
+        self.seen = False
+        self._previous = None
+
+    def _handler(self, signum, frame) -> None:
+        self.seen = True
+        signal.default_int_handler(signum, frame)
+
+    def __enter__(self) -> CtrlCWatch:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
 
 
 class InProcessExecutor:

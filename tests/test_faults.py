@@ -172,3 +172,25 @@ def test_data_generation_workers_share_the_evaluation_executor():
     assert sorted(map_workers(list, [(0, 5), (1, 7)], processes=2)) == [0, 1, 5, 7]
     with pytest.raises(JobError, match=r"job \d \(worker \d\)"):
         map_workers(int, [(0, "a"), (1, "b")])
+
+
+def test_an_error_after_ctrl_c_counts_as_the_interruption():
+    """A Ctrl-C that lands inside a simulator or torch call can come back as another exception, which
+    the executor wraps in JobError; the watch says the run was interrupted all the same."""
+    from graspenvs.executor import CtrlCWatch, InProcessExecutor, Job, JobError
+
+    def job(_):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+        except KeyboardInterrupt:
+            raise RuntimeError("interrupted inside a C call") from None
+        return {}
+
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(JobError), CtrlCWatch() as watch:
+        list(InProcessExecutor().map_unordered(job, [Job("a", {})]))
+    assert watch.seen
+    with CtrlCWatch() as quiet:
+        pass
+    assert not quiet.seen and signal.getsignal(signal.SIGINT) is before
