@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from grasp_models.grasp_ops import attribute_to_objects
 from graspenvs.grasp_set import JAW_FLIP, GraspSet
@@ -86,10 +87,17 @@ class TopScorePolicy:
         """Mask of proposals to choose among when any is left (all of them here)."""
         return np.ones(len(proposals), dtype=bool)
 
+    def fallback(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any],
+                 allowed: np.ndarray) -> np.ndarray:
+        """Mask to choose among when no allowed proposal is :meth:`preferred` (all allowed ones here)."""
+        return allowed
+
     def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
         self.memory.update(info)
         allowed = self.memory.allowed(proposals)
         pool = self.preferred(obs, proposals, info) & allowed
+        if not pool.any():
+            pool = self.fallback(obs, proposals, info, allowed) & allowed
         scores = np.where(pool if pool.any() else allowed, proposals.scores, -np.inf)
         return self.memory.chose(proposals, int(np.argmax(scores)))
 
@@ -100,9 +108,12 @@ class OraclePolicy(TopScorePolicy):
     A proposal's object is the one it was made for (``proposals.object_ids``, which proposers fill
     from the segmentation); a proposer that leaves them all −1 has its grasps attributed here from the
     privileged segmentation (:func:`~grasp_models.grasp_ops.attribute_to_objects`), so the oracle does
-    not silently become ``top_score``. If no proposal lies on a target, falls back to the best-scored proposal
-    (a wrong object lifted is removed, which may uncover a target). Grasps that already failed in
-    this episode are skipped while other proposals remain (:class:`FailedGraspMemory`).
+    not silently become ``top_score``. If no proposal lies on a target, it clears the way: the
+    best-scored proposal on the object that comes nearest to a target in the cloud
+    (:func:`nearest_to_targets`; a thin object lying flat between neighbours gets no collision-free
+    grasp until one of them is gone, and a lifted object is removed). Targets with no visible point: the best-scored
+    proposal. Grasps that already failed in this episode are skipped while other proposals remain
+    (:class:`FailedGraspMemory`).
     """
 
     name = "oracle"
@@ -111,3 +122,32 @@ class OraclePolicy(TopScorePolicy):
     def preferred(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
         ids = attribute_to_objects(obs, proposals).object_ids
         return np.isin(ids, np.asarray(info["target_indices"], dtype=np.int64))
+
+    def fallback(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any],
+                 allowed: np.ndarray) -> np.ndarray:
+        ids = attribute_to_objects(obs, proposals).object_ids
+        candidates = np.unique(ids[allowed & (ids >= 0)])
+        nearest = nearest_to_targets(obs, info["target_indices"], candidates)
+        return allowed if nearest is None else ids == nearest
+
+
+def nearest_to_targets(obs: dict[str, Any], targets, candidates: np.ndarray) -> int | None:
+    """The object of ``candidates`` (segmentation ids) whose valid cloud points come nearest (3-D, m)
+    to a point of a ``targets`` object; None when no target or no candidate has a visible point, or the
+    observation has no segmentation. Ties: the lower id."""
+    if "segmentation" not in obs or len(candidates) == 0:
+        return None
+    valid = obs["valid"] > 0
+    points, seg = obs["points"][valid], np.asarray(obs["segmentation"])[valid]
+    on_target = np.isin(seg, np.asarray(targets, dtype=np.int64))
+    if not on_target.any():
+        return None
+    tree = cKDTree(points[on_target])
+    best, best_d = None, np.inf
+    for obj in np.sort(candidates):
+        mine = seg == obj
+        if mine.any():
+            d = float(tree.query(points[mine], k=1)[0].min())
+            if d < best_d:
+                best, best_d = int(obj), d
+    return best

@@ -28,6 +28,29 @@ def test_oracle_falls_back_to_best_scored_when_no_proposal_is_on_a_target():
     assert make_policy("oracle").act({}, g, {"target_indices": [5], "attempts": 0, "lifted_object": -1}) == 1
 
 
+def _cloud(centres: dict[int, tuple[float, float]]) -> dict:
+    """An observation whose cloud holds a 2 cm square of points per object id, at the given xy (m)."""
+    grid = np.stack(np.meshgrid(np.linspace(-0.01, 0.01, 5), np.linspace(-0.01, 0.01, 5)), -1).reshape(-1, 2)
+    pts, seg = [], []
+    for obj, (x, y) in centres.items():
+        pts.append(np.c_[grid + [x, y], np.full(len(grid), 0.02)])
+        seg += [obj] * len(grid)
+    return {"points": np.concatenate(pts), "segmentation": np.array(seg), "valid": np.ones(len(seg), np.int8)}
+
+
+def test_oracle_without_a_grasp_on_the_target_clears_its_nearest_neighbour():
+    # target 5 (visible, no grasp on it) lies 3 cm from object 2 and 30 cm from object 0
+    obs = _cloud({0: (0.30, 0.0), 2: (0.03, 0.0), 5: (0.0, 0.0)})
+    g = _grasps([0, 2, 0], [0.9, 0.2, 0.8])
+    pol = make_policy("oracle")
+    assert pol.act(obs, g, {"target_indices": [5], "attempts": 0, "lifted_object": -1}) == 1
+    # that grasp failed (nothing lifted) and is offered again: no other grasp on 2 → the next nearest
+    assert pol.act(obs, g, {"target_indices": [5], "attempts": 1, "lifted_object": -1}) == 0
+    # a target with no visible point: the best-scored grasp, as before
+    hidden = _cloud({0: (0.30, 0.0), 2: (0.03, 0.0)})
+    assert make_policy("oracle").act(hidden, g, {"target_indices": [5], "attempts": 0, "lifted_object": -1}) == 0
+
+
 def test_failed_grasp_is_not_retried():
     pol = make_policy("top_score")
     pol.reset(seed=0)
