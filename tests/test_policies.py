@@ -23,7 +23,7 @@ def test_oracle_takes_best_on_target_and_top_score_takes_best_overall():
     assert make_policy("top_score").act({}, g, info) == 0
 
 
-def test_oracle_falls_back_to_best_scored_when_no_proposal_is_on_a_target():
+def test_oracle_without_a_segmentation_falls_back_to_best_scored_when_no_proposal_is_on_a_target():
     g = _grasps([0, 2], [0.2, 0.8])
     assert make_policy("oracle").act({}, g, {"target_indices": [5], "attempts": 0, "lifted_object": -1}) == 1
 
