@@ -4,7 +4,8 @@ For every object footprint on the table: ``per_object_in`` candidates inside it 
 spots where the object's top would carry the held one — points of the top surface under the held
 object's footprint surround the spot — first, nearest the footprint's centre first; then its centre
 and points part-way towards its rim) and ``per_object_near`` in the free ring around it (for near /
-next to ...), plus ``free_spots`` free table spots. A candidate is a pose for the **held
+next to ...; an object with no free ring spot as wide as the held object gets its freest ring spots,
+scored lower), plus ``free_spots`` free table spots. A candidate is a pose for the **held
 object** (:class:`graspenvs.place_set.PlaceSet`): centre xy, z = the height of the surface under it
 read from the cloud, yaw 0 (the object keeps its heading in the hand). Deterministic given the rng.
 """
@@ -26,6 +27,15 @@ DEFAULT_HELD_RADIUS = 0.04  # m: when the held object is not visible
 NEAR_MIN_GAP = 0.005        # m of free table at least between the held object's rim and the reference's
 NEAR_MAX_CENTRE = NEAR_MAX_DISTANCE - 0.01  # m: ring candidates keep 1 cm inside the "near" relation's edge
 NEAR_TRIES = 24             # ring spots tried per wanted "near" candidate (crowded tables need many)
+# A reference with no free ring spot at the held radius (a crowded place zone, a tilted held object
+# whose points reach far from their centre) gets its freest ring spots instead: a fixed grid of
+# FREEST_ANGLES directions × FREEST_OFFSETS distances from its footprint (m; 3 cm inside the "near"
+# relation's edge, for the landing's error), no rng draw (the other candidates stay the same), kept
+# where the free radius is at least FREEST_MIN_FRACTION × the held radius (and FREEST_MIN_RADIUS m).
+FREEST_ANGLES = 36
+FREEST_OFFSETS = np.linspace(0.02, NEAR_MAX_DISTANCE - 0.03, 6)
+FREEST_MIN_FRACTION = 0.5
+FREEST_MIN_RADIUS = 0.02
 IN_TRIES = 16               # extra spots on each object's points tried for supported "in" candidates
 SUPPORT_BAND = 0.01         # m below a spot's top height within which points carry the held object
 SUPPORT_RADIUS = (0.6, 0.015, 0.04)  # × held radius, clipped to [min, max] m: the footprint that rests
@@ -94,6 +104,8 @@ class PlaceProposer:
         is_obj = (seg >= 0) & (seg != held_index) & (pts[:, 2] > OBJECT_MIN_Z)
         obstacles = pts[is_obj]
         tree = cKDTree(obstacles[:, :2]) if len(obstacles) else None
+        tall = obstacles[obstacles[:, 2] > FREE_MIN_HEIGHT, :2]
+        tall_tree = cKDTree(tall) if len(tall) else None
 
         def height_at(xy: np.ndarray, radius: float) -> float:
             if tree is None:
@@ -140,6 +152,12 @@ class PlaceProposer:
                 found += 1
                 if found == self.per_object_near:
                     break
+            if found == 0 and tall_tree is not None:
+                for xy, share in self._freest_ring_spots(obj_xy, c, tall_tree, r_held, inside_region):
+                    out_p.append([xy[0], xy[1], 0.0])
+                    out_s.append(0.5 * share)  # ≤ 0.5: below every strictly free ring spot (≥ 0.66)
+                    out_o.append(int(j))
+                    out_k.append(KIND_NEAR)
         found = 0
         for _ in range(20 * self.free_spots):
             if found == self.free_spots:
@@ -156,3 +174,30 @@ class PlaceProposer:
             return PlaceSet.empty()
         return PlaceSet.from_yaws(np.asarray(out_p), np.zeros(len(out_p)), np.asarray(out_s),
                                   np.asarray(out_o, dtype=np.int64), out_k)
+
+    def _freest_ring_spots(self, obj_xy: np.ndarray, centre: np.ndarray, tall_tree: cKDTree, r_held: float,
+                           inside_region) -> list[tuple[np.ndarray, float]]:
+        """Up to ``per_object_near`` (xy, free share) ring spots of one object, freest first: the
+        :data:`FREEST_ANGLES` × :data:`FREEST_OFFSETS` grid around its footprint (offset = the held
+        object's centre to the footprint, m), inside the region, free radius (xy distance to the nearest
+        object point higher than ``FREE_MIN_HEIGHT``) at least ``FREEST_MIN_FRACTION`` × ``r_held``.
+        The free share is the free radius over the strictly free one (``r_held`` + 5 mm), capped at 1;
+        ties go to the spot nearest the reference."""
+        spots, offsets = [], []
+        for angle in np.linspace(0.0, 2 * np.pi, FREEST_ANGLES, endpoint=False):
+            d = np.array([np.cos(angle), np.sin(angle)])
+            reach = float(np.max((obj_xy - centre) @ d))
+            for offset in FREEST_OFFSETS:
+                xy = centre + (reach + offset) * d
+                if inside_region(xy):
+                    spots.append(xy)
+                    offsets.append(offset)
+        if not spots:
+            return []
+        xy, offsets = np.asarray(spots), np.asarray(offsets)
+        free = tall_tree.query(xy, k=1)[0]
+        need = max(FREEST_MIN_RADIUS, FREEST_MIN_FRACTION * r_held)
+        share = np.minimum(free / (r_held + 0.005), 1.0)  # a free radius beyond the held one's gains nothing
+        order = np.lexsort((offsets, -share))  # freest first, then nearest the reference
+        order = [k for k in order if free[k] >= need][: self.per_object_near]
+        return [(xy[k], float(share[k])) for k in order]

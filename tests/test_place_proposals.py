@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from grasp_models.place_proposer import PlaceProposer
+from grasp_models.place_proposer import HELD_RADIUS_RANGE, NEAR_MAX_CENTRE, PlaceProposer
 from graspenvs.place_set import KIND_FREE, KIND_IN, KIND_NEAR, PlaceSet
 from graspenvs.relations import Footprint
 from policies import make_policy
@@ -42,6 +42,34 @@ def test_candidates_inside_footprints_and_in_the_free_ring():
     np.testing.assert_allclose(np.linalg.norm(ps.quats_wxyz, axis=1), 1.0)
     a = ps.action(0)
     assert a.shape == (8,) and a[7] == 0.0
+
+
+def test_a_boxed_in_reference_gets_its_freest_ring_spots():
+    # reference 0 (6 cm square, 5 cm tall) between two 10 cm-tall slabs 1.5 cm from its sides and one
+    # behind it: its only open side is a channel along +x, 9 cm wide — no free disc as wide as the
+    # 5 cm held object, a 4.5 cm one in the channel's middle
+    table = np.c_[np.random.default_rng(1).uniform(-0.3, 0.15, (3000, 2)), np.zeros(3000)]
+    parts = [_box_cloud(-0.10, 0.0, 0.06, 0.06, 0.05)]
+    for k, (x, y, sx, sy) in enumerate([(-0.10, 0.195, 0.40, 0.30), (-0.10, -0.195, 0.40, 0.30),
+                                        (-0.25, 0.0, 0.16, 0.09)]):
+        parts.append(_box_cloud(x, y, sx, sy, 0.10, n=4000, seed=10 + k))
+    held = _box_cloud(0.10, -0.30, 0.10, 0.10, 0.30, n=80, seed=3)  # ~5 cm from its centre
+    pts = np.concatenate([table, *parts, held])
+    seg = np.concatenate([np.full(len(table), -1), *[np.full(len(q), i) for i, q in enumerate(parts)],
+                          np.full(len(held), 9)]).astype(int)
+    ps = PlaceProposer().propose(pts, segmentation=seg, rng=np.random.default_rng(0), held_index=9)
+    near = np.flatnonzero((ps.object_ids == 0) & (ps.kinds == KIND_NEAR))
+    assert len(near) > 0
+    fp = Footprint.of_vertices(parts[0])
+    tall = np.concatenate(parts[1:])[:, :2]
+    free = [np.linalg.norm(np.r_[tall, parts[0][:, :2]] - ps.positions[i, :2], axis=1).min() for i in near]
+    assert all(0.025 <= f < 0.055 for f in free)  # at least half the held radius, never strictly free
+    assert all(0.0 < fp.signed_distance(ps.positions[i]) <= 0.14 for i in near)  # "near" with a margin
+    best = near[int(np.argmax(ps.scores[near]))]
+    assert ps.positions[best, 0] > -0.07 and abs(ps.positions[best, 1]) < 0.01  # mid-channel
+    assert max(free) > 0.04
+    # scored below any strictly free ring spot (0.9 − 2 × gap, the gap at most 14 cm − the held radius)
+    assert ps.scores[near].max() <= 0.5 < 0.9 - 2 * (NEAR_MAX_CENTRE - HELD_RADIUS_RANGE[0])
 
 
 def test_place_proposer_is_deterministic_and_privileged():
