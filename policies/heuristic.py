@@ -111,9 +111,9 @@ class OraclePolicy(TopScorePolicy):
     not silently become ``top_score``. If no proposal lies on a target, it clears the way: the
     best-scored proposal on the object that comes nearest to a target in the cloud
     (:func:`nearest_to_targets`; a thin object lying flat between neighbours gets no collision-free
-    grasp until one of them is gone, and a lifted object is removed). Targets with no visible point: the best-scored
-    proposal. Grasps that already failed in this episode are skipped while other proposals remain
-    (:class:`FailedGraspMemory`).
+    grasp until one of them is gone, and a lifted object is removed). Targets with no visible
+    point: the best-scored proposal. Grasps that already failed in this episode are skipped while
+    other proposals remain (:class:`FailedGraspMemory`).
     """
 
     name = "oracle"
