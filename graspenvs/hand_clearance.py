@@ -1,23 +1,29 @@
-"""Whether the hand, lowered straight down to a release pose, would sweep through objects the cameras see.
+"""Whether the hand and the object it holds, lowered straight down to a release pose, would sweep
+through objects the cameras see.
 
 The place primitive aims the held object over its target; the hand around it is wider (the Panda hand
 body is 21 cm along its closing axis) and can come down on a tall neighbour — a bottle beside the box
 the object goes on, a can beside the spot — which pushes the arm sideways and lets the object go off
 target (docs/protocol.md, "place"). :func:`hand_boxes` reads the hand's own collision shapes (hand
 body, both fingers as they hold the object now, the wrist link) as boxes in the TCP frame;
-:func:`descent_hits` tests a descent against points of the scene.
+:func:`descent_hits` tests a descent against points of the scene. The held object can hit them
+too: a mug held by its rim hangs 8 cm below and beside the fingers, a marker held at an angle reaches
+past them, and meeting a neighbour's top on the way down stops the descent and lets the object go
+in the air (:func:`held_contact_height`, on the points of the held object's pose estimate).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import sapien
+from scipy.spatial import cKDTree
 
 from graspenvs.sapien_handles import scene_object
 
 HAND_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger", "panda_link7")
 CLEARANCE_MARGIN = 0.01  # m around every box (point-cloud noise, the arm's tracking error)
 SWEEP_STEP = 0.01        # m between the tested hand positions along the descent
+HELD_VOXEL = 0.005       # m: the held object's points are thinned to one per voxel this size
 
 
 def _shape_vertices(shape) -> np.ndarray:
@@ -68,3 +74,27 @@ def descent_hits(points: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray]],
         inside = np.all((local[:, None, :] >= low) & (local[:, None, :] <= high), axis=2).any(axis=1)
         hit |= inside
     return int(hit.sum())
+
+
+def held_contact_height(points: np.ndarray, held_local: np.ndarray, rotation: np.ndarray, release: np.ndarray,
+                        height: float) -> float | None:
+    """The highest TCP offset (m above ``release``, a multiple of ``SWEEP_STEP`` in [0, ``height``]) at
+    which the held object — its points ``held_local`` (K, 3, TCP frame) — comes within
+    ``CLEARANCE_MARGIN`` (per axis) of one of ``points`` (N, 3 world, m) while the TCP goes straight down
+    to ``release`` (world, m) with the hand at ``rotation`` (3×3, TCP → world); None: it never does."""
+    if len(points) == 0 or len(held_local) == 0:
+        return None
+    held = np.asarray(held_local, np.float64)
+    keys = np.floor(held / HELD_VOXEL).astype(np.int64)
+    held = held[np.unique(keys, axis=0, return_index=True)[1]]
+    world = held @ np.asarray(rotation).T                      # offsets from the TCP, world axes
+    reach = float(np.linalg.norm(world[:, :2], axis=1).max()) + CLEARANCE_MARGIN
+    points = points[np.linalg.norm(points[:, :2] - release[:2], axis=1) <= reach]
+    if len(points) == 0:
+        return None
+    tree = cKDTree(world)
+    for s in np.arange(height, -SWEEP_STEP / 2, -SWEEP_STEP):  # from the top: the first hit is the highest
+        d, _ = tree.query(points - (release + [0.0, 0.0, s]), p=np.inf, distance_upper_bound=CLEARANCE_MARGIN)
+        if np.isfinite(d).any():
+            return float(max(s, 0.0))
+    return None

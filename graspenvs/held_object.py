@@ -40,13 +40,16 @@ class HeldPose:
     """The held object's estimated pose: bounding-box ``centre`` (3,), ``bottom`` (z of its lowest point),
     ``rotation`` (3×3: how it turned since the model was taken; identity without a model), ``points``
     seen in the hand, ``source`` (one of :data:`HELD_POSE_SOURCES`, or ``"camera:rigid"`` /
-    ``"camera:bbox"`` when the registration could not run)."""
+    ``"camera:bbox"`` when the registration could not run) and ``cloud`` (K, 3): the points the
+    estimate is made of (registered model and points seen now; the collision vertices for
+    ``"privileged"``), world frame, where the object's surface is believed to be now."""
 
     centre: np.ndarray
     bottom: float
     rotation: np.ndarray
     points: int
     source: str
+    cloud: np.ndarray | None = None
 
 
 def _bbox_centre(p: np.ndarray) -> np.ndarray:
@@ -97,7 +100,7 @@ def estimate_held_pose(in_hand: np.ndarray, model: np.ndarray | None, hand_motio
     if model is None or len(model) == 0:
         if len(in_hand) == 0:
             raise ValueError("the held object is not visible and no model of it was seen before the grasp")
-        return HeldPose(_bbox_centre(in_hand), _bottom(in_hand), np.eye(3), len(in_hand), "camera:bbox")
+        return HeldPose(_bbox_centre(in_hand), _bottom(in_hand), np.eye(3), len(in_hand), "camera:bbox", in_hand)
     model = np.asarray(model, float).reshape(-1, 3)
     if len(in_hand) < MIN_POINTS:
         R, t, source = R0, t0, "camera:rigid"
@@ -106,10 +109,10 @@ def estimate_held_pose(in_hand: np.ndarray, model: np.ndarray | None, hand_motio
         source = "camera"
     # both clouds are parts of the object's surface once registered: their union bounds it best
     seen = np.concatenate([model @ R.T + t, in_hand])
-    return HeldPose(_bbox_centre(seen), _bottom(seen), R, len(in_hand), source)
+    return HeldPose(_bbox_centre(seen), _bottom(seen), R, len(in_hand), source, seen)
 
 
 def privileged_held_pose(vertices: np.ndarray) -> HeldPose:
     """The ``"privileged"`` pose from the simulator's world-frame collision vertices of the held object."""
     v = np.asarray(vertices, float)
-    return HeldPose(_bbox_centre(v), float(v[:, 2].min()), np.eye(3), 0, "privileged")
+    return HeldPose(_bbox_centre(v), float(v[:, 2].min()), np.eye(3), 0, "privileged", v)

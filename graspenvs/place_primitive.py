@@ -16,8 +16,10 @@ straight descent, slowing to ``SLOW_SPACING`` per control step for the last ``SL
 stops as soon as the held object presses on anything but the fingers (``CONTACT_FORCE``) or its
 lowest point is ``RELEASE_DEPTH`` below the target surface; open; retreat straight back up. The 180°
 twin yaw is tried when the requested one is out of reach, and the quarter turns when both are or the
-hand would come down on an object the cameras see (:mod:`graspenvs.hand_clearance`): they change the
-object's heading, not where it lands. The env then parks the arm and lets the scene settle; the
+hand or the held object would come down on an object the cameras see (:mod:`graspenvs.hand_clearance`;
+the held object by the points of its pose estimate): they change the object's heading, not where it
+lands. Where the held object would still meet something above the surface (a bowl's rim under a
+long object, a neighbour's top), the descent slows ``SLOW_HEIGHT`` above that first contact instead. The env then parks the arm and lets the scene settle; the
 relation is judged on the settled poses (:mod:`graspenvs.relations`).
 """
 
@@ -38,7 +40,7 @@ from graspenvs.grasp_primitive import (
     WORKSPACE_LOW,
     split_pose_action,
 )
-from graspenvs.hand_clearance import descent_hits, hand_boxes
+from graspenvs.hand_clearance import descent_hits, hand_boxes, held_contact_height
 from graspenvs.held_object import HeldPose
 from graspenvs.motion import gripper_action, min_jerk_path, straight_line
 
@@ -129,21 +131,39 @@ def _release_point(place_xy: np.ndarray, surface: float, tcp: np.ndarray, held: 
     return np.array([*xy, surface + (tcp[2] - held.bottom) - RELEASE_DEPTH])
 
 
-def _descent_line(above: np.ndarray, release: np.ndarray) -> np.ndarray:
+def _descent_line(above: np.ndarray, release: np.ndarray, contact: float | None = None) -> np.ndarray:
     """Waypoints from ``above`` down to ``release``: ``DESCENT_SPACING`` apart, ``SLOW_SPACING`` for the
-    last ``SLOW_HEIGHT + RELEASE_DEPTH``."""
-    slow_start = release + [0.0, 0.0, min(SLOW_HEIGHT + RELEASE_DEPTH, float(above[2] - release[2]))]
+    last ``SLOW_HEIGHT + RELEASE_DEPTH`` — or from ``SLOW_HEIGHT`` above ``contact`` (m above
+    ``release``: where the held object is expected to meet something first) when that is higher."""
+    slow = max(SLOW_HEIGHT + RELEASE_DEPTH, SLOW_HEIGHT + (contact or 0.0))
+    slow_start = release + [0.0, 0.0, min(slow, float(above[2] - release[2]))]
     fast = straight_line(above, slow_start, DESCENT_SPACING) if slow_start[2] < above[2] - 1e-6 else np.zeros((0, 3))
     return np.concatenate([fast, straight_line(slow_start if len(fast) else above, release, SLOW_SPACING)])
+
+
+def _held_local(pose: HeldPose, p_tcp: np.ndarray, R_tcp: np.ndarray) -> np.ndarray:
+    """(K, 3) points of the held object's pose estimate in the TCP frame (empty without any)."""
+    if pose.cloud is None:
+        return np.zeros((0, 3))
+    return (np.asarray(pose.cloud, np.float64) - p_tcp) @ R_tcp
+
+
+def _held_contact(obstacles: np.ndarray, held_local: np.ndarray, R: np.ndarray, above: np.ndarray,
+                  release: np.ndarray) -> float | None:
+    """m above ``release`` where the held object first meets ``obstacles`` on the straight descent from
+    ``above`` (:func:`~graspenvs.hand_clearance.held_contact_height`); None: nowhere."""
+    return held_contact_height(obstacles, held_local, R, release, float(above[2] - release[2]))
 
 
 def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = None):
     """Joint paths (rise, above, descent) for the place, or None if unreachable.
 
     ``held_pose`` (default: ``env.held_pose_estimate(held)``) says where the held object is now. The
-    requested yaw is tried first, then its 180° twin; when neither is reachable, or the hand coming down
-    at them would pass through an object of the last observation (:mod:`graspenvs.hand_clearance`), the
-    quarter turns too. The first reachable and clear one is taken (none clear: the first reachable).
+    requested yaw is tried first, then its 180° twin; when neither is reachable, or the hand or the held
+    object coming down at them would pass through an object of the last observation
+    (:mod:`graspenvs.hand_clearance`; the held object may touch what it meets in the slow last
+    ``SLOW_HEIGHT + RELEASE_DEPTH``), the quarter turns too. Taken: the first reachable yaw where both
+    are clear, else the first where the hand is, else the first reachable.
     Returns ``(rise, above_q, above, descent, R)`` with ``R`` the hand rotation of the carry.
     """
     planner, q_now = env.planner, env.agent.robot.get_qpos().clone()
@@ -153,12 +173,14 @@ def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = 
     held_pose = env.held_pose_estimate(held) if held_pose is None else held_pose
     obstacles = _obstacles(env, float(place.position[2]))
     boxes = hand_boxes(env.agent) if len(obstacles) else []
+    held_local = _held_local(held_pose, p_tcp, R_hold)
 
     def plan(yaw: float):
         Rz = _rot_z(yaw)
         R = Rz @ R_hold
         release = _release_point(place.position[:2], float(place.position[2]), p_tcp, held_pose, Rz)
         above = release + [0.0, 0.0, APPROACH_HEIGHT + RELEASE_DEPTH]
+        contact = _held_contact(obstacles, held_local, R, above, release)
         rise: list[torch.Tensor] = []
         seed = q_now.clone()
         if above[2] > p_tcp[2] + 0.01:
@@ -171,23 +193,32 @@ def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = 
             return None
         seed = seed.clone()
         seed[0, :7] = above_q
-        descent = planner.solve_path(_descent_line(above, release), R, seed)
+        descent = planner.solve_path(_descent_line(above, release, contact), R, seed)
         if descent is None:
             return None
-        return rise, above_q, above, descent, R
+        return rise, above_q, above, descent, R, contact
 
-    def clear(found) -> bool:
-        _, _, above, _, R = found
+    def hand_clear(found) -> bool:
+        _, _, above, _, R, _ = found
         drop = APPROACH_HEIGHT + RELEASE_DEPTH
         return not boxes or descent_hits(obstacles, boxes, R, above - [0.0, 0.0, drop], drop) == 0
 
-    first = None
+    def held_clear(found) -> bool:
+        contact = found[5]
+        return contact is None or contact <= SLOW_HEIGHT + RELEASE_DEPTH
+
+    first = first_hand_clear = None
     for yaw in place.yaw + np.array([0.0, np.pi, 0.5 * np.pi, -0.5 * np.pi]):
         found = plan(float(yaw))
-        if found is not None and clear(found):
-            return found
+        if found is None:
+            continue
+        if hand_clear(found):
+            if held_clear(found):
+                return found[:5]
+            first_hand_clear = found if first_hand_clear is None else first_hand_clear
         first = found if first is None else first
-    return first
+    chosen = first_hand_clear if first_hand_clear is not None else first
+    return None if chosen is None else chosen[:5]
 
 
 def _obstacles(env, surface: float) -> np.ndarray:
@@ -207,8 +238,9 @@ def _reaim_descent(env, held: int, place: PlaceAction, R: np.ndarray, descent: l
     pose = env.held_pose_estimate(held, fresh=True)
     p_tcp = env.tcp_position()
     release = _release_point(place.position[:2], float(place.position[2]), p_tcp, pose, np.eye(3))
+    contact = _held_contact(_obstacles(env, float(place.position[2])), _held_local(pose, p_tcp, R), R, p_tcp, release)
     seed = env.agent.robot.get_qpos().clone()
-    path = env.planner.solve_path(_descent_line(p_tcp, release), R, seed)
+    path = env.planner.solve_path(_descent_line(p_tcp, release, contact), R, seed)
     return descent if path is None else path
 
 

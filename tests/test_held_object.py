@@ -164,3 +164,25 @@ def test_the_hand_does_not_come_down_on_a_tall_neighbour_of_the_reference():
         assert terminated and info["success"], info["verdict"]
     finally:
         e.close()
+
+
+def test_a_long_held_object_meeting_the_bowl_rim_slows_down_and_lands_on_the_bowl():
+    """Fresh seen scene 1 700 094, the marker taken by the grasp the oracle chose there, set on the orange
+    bowl: held at an angle, it reaches past the fingers and meets the rim 8 cm above where the descent
+    expected contact. At full descent speed it struck the rim at 13 N and the release flung the bowl
+    70 cm; the descent now slows before the first contact the held object's points predict."""
+    e = gym.make("graspenvs/ClutterPickPlace-v0", num_objects=15)
+    try:
+        e.reset(seed=1_700_094)
+        base = e.unwrapped
+        grasp = [-0.16432, -0.16101, 0.09839, 0.10811, -0.96592, -0.23337, -0.02902, 0.07081]
+        _, _, _, _, info = e.step(np.array(grasp, dtype=np.float32))
+        assert info["phase"] == "place" and info["held_index"] == 11, info
+        bowl = base.reference_indices[0]
+        before = base.objects[bowl].pose.p[0].numpy().copy()
+        _, _, terminated, _, info = e.step(np.array([-0.15869, 0.2744, 0.00701, 1.0, 0.0, 0.0, 0.0, 0.0], dtype=np.float32))
+        moved = np.linalg.norm(base.objects[bowl].pose.p[0].numpy()[:2] - before[:2])
+        assert moved < 0.03, f"the bowl was pushed {moved:.3f} m"
+        assert terminated and info["success"], info["verdict"]
+    finally:
+        e.close()
