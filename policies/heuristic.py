@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -9,6 +10,8 @@ from scipy.spatial import cKDTree
 
 from grasp_models.grasp_ops import attribute_to_objects
 from graspenvs.grasp_set import JAW_FLIP, GraspSet
+
+FAILS_BEFORE_OTHER_TARGETS = 2  # failed grasps of one target after which the oracle tries another one first
 
 
 class FailedGraspMemory:
@@ -113,15 +116,37 @@ class OraclePolicy(TopScorePolicy):
     (:func:`nearest_to_targets`; a thin object lying flat between neighbours gets no collision-free
     grasp until one of them is gone, and a lifted object is removed). Targets with no visible
     point: the best-scored proposal. Grasps that already failed in this episode are skipped while
-    other proposals remain (:class:`FailedGraspMemory`).
+    other proposals remain (:class:`FailedGraspMemory`); a target that failed
+    :data:`FAILS_BEFORE_OTHER_TARGETS` grasps gives way to the other acceptable targets that have
+    proposals (a heavy box whose grasps all slip would otherwise take every attempt while a second
+    acceptable object waits).
     """
 
     name = "oracle"
     privileged = True
 
+    def __init__(self) -> None:
+        super().__init__()
+        self.failures: Counter[int] = Counter()  # failed grasps per target object this episode
+        self._last_object: int | None = None
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.failures.clear()
+        self._last_object = None
+
+    def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
+        if self._last_object is not None and info.get("attempts", 0) > 0 and info.get("lifted_object", -1) < 0:
+            self.failures[self._last_object] += 1
+        i = super().act(obs, proposals, info)
+        self._last_object = int(attribute_to_objects(obs, proposals).object_ids[i])
+        return i
+
     def preferred(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> np.ndarray:
         ids = attribute_to_objects(obs, proposals).object_ids
-        return np.isin(ids, np.asarray(info["target_indices"], dtype=np.int64))
+        on_target = np.isin(ids, np.asarray(info["target_indices"], dtype=np.int64))
+        fresh = on_target & np.array([self.failures[int(o)] < FAILS_BEFORE_OTHER_TARGETS for o in ids], dtype=bool)
+        return fresh if fresh.any() else on_target
 
     def fallback(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any],
                  allowed: np.ndarray) -> np.ndarray:

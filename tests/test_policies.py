@@ -51,6 +51,26 @@ def test_oracle_without_a_grasp_on_the_target_clears_its_nearest_neighbour():
     assert make_policy("oracle").act(hidden, g, {"target_indices": [5], "attempts": 0, "lifted_object": -1}) == 0
 
 
+def test_oracle_turns_to_another_target_after_two_failed_grasps_of_one():
+    # targets 1 and 2; object 1's grasps score higher but fail (nothing lifted), each at a new pose
+    g = _grasps([1, 1, 1, 1, 2], [0.9, 0.8, 0.7, 0.6, 0.5])
+    info = {"target_indices": [1, 2], "attempts": 0, "lifted_object": -1}
+    pol = make_policy("oracle")
+    assert pol.act({}, g, info) == 0
+    assert pol.act({}, g, {**info, "attempts": 1}) == 1
+    # two failures on object 1: the grasp on object 2 next, although object 1 has untried ones left
+    assert pol.act({}, g, {**info, "attempts": 2}) == 4
+    # object 2's only grasp failed too: back to object 1's untried grasps
+    assert pol.act({}, g, {**info, "attempts": 3}) == 2
+    # a single target keeps its attempts: the rule only orders acceptable targets
+    one = make_policy("oracle")
+    single = {"target_indices": [1], "attempts": 0, "lifted_object": -1}
+    assert [one.act({}, g, {**single, "attempts": k}) for k in range(3)] == [0, 1, 2]
+    # reset forgets the failures
+    pol.reset(seed=0)
+    assert pol.act({}, g, info) == 0
+
+
 def test_failed_grasp_is_not_retried():
     pol = make_policy("top_score")
     pol.reset(seed=0)
