@@ -19,8 +19,9 @@ twin yaw is tried when the requested one is out of reach, and the quarter turns 
 hand or the held object would come down on an object the cameras see (:mod:`graspenvs.hand_clearance`;
 the held object by the points of its pose estimate): they change the object's heading, not where it
 lands. Where the held object would still meet something above the surface (a bowl's rim under a
-long object, a neighbour's top), the descent slows ``SLOW_HEIGHT`` above that first contact instead. The env then parks the arm and lets the scene settle; the
-relation is judged on the settled poses (:mod:`graspenvs.relations`).
+long object, a neighbour's top), the descent slows ``SLOW_HEIGHT`` above that first contact instead.
+The env then parks the arm and lets the scene settle; the relation is judged on the settled poses
+(:mod:`graspenvs.relations`).
 """
 
 from __future__ import annotations

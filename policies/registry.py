@@ -4,7 +4,7 @@
 |---|---|---|
 | ``random`` | uniform over the proposals (seeded) | uniform over the place candidates |
 | ``top_score`` | highest proposer score, skipping grasps that failed | highest candidate score |
-| ``oracle`` (privileged) | best-scored grasp on an acceptable target (none: on the object nearest a target, to clear the way) | best candidate of the relation's kind on a reference |
+| ``oracle`` (privileged) | best-scored grasp on an acceptable target (none: on the object nearest a target, to clear the way; after two failed grasps of one target, the other targets first) | best candidate of the relation's kind on a reference |
 | ``a2`` | the A²-style alignment network, behaviour-cloned (``policies/checkpoints/alignment_v1.pt``) | the same network |
 | ``ppo`` | the same network trained by PPO on the ``Discrete(K)`` wrapper (a run's ``policy.pt``, passed as ``checkpoint``: none ships, since no PPO run here beats the behaviour-cloned ``a2``) | the same network |
 
