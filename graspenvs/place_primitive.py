@@ -164,7 +164,8 @@ def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = 
     object coming down at them would pass through an object of the last observation
     (:mod:`graspenvs.hand_clearance`; the held object may touch what it meets in the slow last
     ``SLOW_HEIGHT + RELEASE_DEPTH``), the quarter turns too. Taken: the first reachable yaw where both
-    are clear, else the first where the hand is, else the first reachable.
+    are clear, else the first where the hand is, else the first reachable; when none is reachable with
+    the IK started from the current pose, the same from the ready pose (``env.ready_qpos``).
     Returns ``(rise, above_q, above, descent, R)`` with ``R`` the hand rotation of the carry.
     """
     planner, q_now = env.planner, env.agent.robot.get_qpos().clone()
@@ -176,7 +177,7 @@ def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = 
     boxes = hand_boxes(env.agent) if len(obstacles) else []
     held_local = _held_local(held_pose, p_tcp, R_hold)
 
-    def plan(yaw: float):
+    def plan(yaw: float, from_ready: bool):
         Rz = _rot_z(yaw)
         R = Rz @ R_hold
         release = _release_point(place.position[:2], float(place.position[2]), p_tcp, held_pose, Rz)
@@ -189,7 +190,7 @@ def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = 
             if rise is None:
                 return None
             seed[0, :7] = rise[-1]
-        above_q = planner.ik(above, R, seed)
+        above_q = planner.ik(above, R, env.ready_qpos if from_ready else seed)
         if above_q is None:
             return None
         seed = seed.clone()
@@ -209,15 +210,20 @@ def plan_place(env, held: int, place: PlaceAction, held_pose: HeldPose | None = 
         return contact is None or contact <= SLOW_HEIGHT + RELEASE_DEPTH
 
     first = first_hand_clear = None
-    for yaw in place.yaw + np.array([0.0, np.pi, 0.5 * np.pi, -0.5 * np.pi]):
-        found = plan(float(yaw))
-        if found is None:
-            continue
-        if hand_clear(found):
-            if held_clear(found):
-                return found[:5]
-            first_hand_clear = found if first_hand_clear is None else first_hand_clear
-        first = found if first is None else first
+    # pinocchio's solver can stall when started from the lift pose of a tilted grasp although the pose
+    # is reachable: when no yaw is reachable from here, every one is tried again from the ready pose
+    for from_ready in (False, True):
+        for yaw in place.yaw + np.array([0.0, np.pi, 0.5 * np.pi, -0.5 * np.pi]):
+            found = plan(float(yaw), from_ready)
+            if found is None:
+                continue
+            if hand_clear(found):
+                if held_clear(found):
+                    return found[:5]
+                first_hand_clear = found if first_hand_clear is None else first_hand_clear
+            first = found if first is None else first
+        if first is not None:
+            break
     chosen = first_hand_clear if first_hand_clear is not None else first
     return None if chosen is None else chosen[:5]
 

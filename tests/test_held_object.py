@@ -186,3 +186,23 @@ def test_a_long_held_object_meeting_the_bowl_rim_slows_down_and_lands_on_the_bow
         assert terminated and info["success"], info["verdict"]
     finally:
         e.close()
+
+
+def test_a_place_the_ik_cannot_reach_from_the_tilted_lift_pose_is_reached_from_the_ready_pose():
+    """Fresh seen scene 1 700 078, the blue ball taken by the oracle's fourth grasp there (tilted 27°),
+    set near the yellow cup: IK started from the lift pose finds no joint solution above the spot for
+    any of the four yaws, although one exists; started from the ready pose it does."""
+    e = gym.make("graspenvs/ClutterPickPlace-v0", num_objects=15)
+    try:
+        e.reset(seed=1_700_078)
+        for grasp in ([-0.1991948, -0.1963353, 0.0565429, 0.2058986, -0.7809768, -0.5618812, -0.1788033, 0.0612850],
+                      [-0.2347280, -0.1430676, 0.0551843, 0.2857915, 0.9448017, -0.1592534, -0.0176424, 0.0785135],
+                      [-0.1887262, -0.2239501, 0.0608831, 0.0473644, 0.8893781, 0.4540687, 0.0241817, 0.0721162],
+                      [-0.1763452, -0.2108367, 0.0452375, 0.1312167, 0.9529393, 0.1961566, 0.1902933, 0.0727132]):
+            _, _, _, _, info = e.step(np.array(grasp, dtype=np.float32))
+        assert info["phase"] == "place" and info["held_index"] == 12, info
+        _, _, terminated, _, info = e.step(np.array([0.1105591, 0.1695663, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0], dtype=np.float32))
+        assert terminated and info["place_failure_reason"] != "unreachable"
+        assert info["success"], info["verdict"]
+    finally:
+        e.close()
