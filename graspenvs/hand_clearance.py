@@ -7,7 +7,7 @@ the object goes on, a can beside the spot — which pushes the arm sideways and 
 target (docs/protocol.md, "place"). :func:`hand_boxes` reads the hand's own collision shapes (hand
 body, both fingers as they hold the object now, the wrist link) as boxes in the TCP frame;
 :func:`descent_hits` tests a descent against points of the scene. The held object can hit them
-too: a mug held by its rim hangs 8 cm below and beside the fingers, a marker held at an angle reaches
+too: a mug held off-centre hangs below and beside the fingers, a marker held at an angle reaches
 past them, and meeting a neighbour's top on the way down stops the descent and lets the object go
 in the air (:func:`held_contact_height`, on the points of the held object's pose estimate).
 """
