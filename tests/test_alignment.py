@@ -10,12 +10,7 @@ import torch
 from grasp_models.registry import make_place_proposer, make_proposer
 from graspenvs.proposals import propose_for_phase
 from policies import make_policy
-from policies.alignment.checkpoint import (
-    DEFAULT_CHECKPOINT,
-    PLACE_CHECKPOINT,
-    load_checkpoint,
-    save_checkpoint,
-)
+from policies.alignment.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint, save_checkpoint
 from policies.alignment.data import generate_scene
 from policies.alignment.model import AlignmentNet, quat_wxyz_to_axes
 from policies.alignment.policy import AlignmentPolicy
@@ -128,20 +123,6 @@ def test_shipped_policy_acts_without_privileged_information():
         assert picks[0] == picks[1] and 0 <= picks[0] < len(proposals)
     finally:
         env.close()
-
-
-def _same_weights(a: torch.nn.Module, b: torch.nn.Module) -> bool:
-    return all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True))
-
-
-def test_a2_places_with_its_place_network_and_a_given_checkpoint_serves_both_phases():
-    shipped, place = load_checkpoint(DEFAULT_CHECKPOINT)[0], load_checkpoint(PLACE_CHECKPOINT)[0]
-    assert not _same_weights(shipped, place) and PLACE_CHECKPOINT.stat().st_size < 5e6
-    policy = make_policy("a2")
-    assert _same_weights(policy.grasp.net, shipped) and _same_weights(policy.place.net, place)
-    assert policy.place.name == "a2"
-    own = make_policy("a2", checkpoint=str(PLACE_CHECKPOINT))
-    assert own.place is own.grasp and _same_weights(own.grasp.net, place)
 
 
 def test_bad_checkpoints_give_clear_errors(tmp_path):

@@ -13,9 +13,6 @@ FORMAT = "graspenvs-alignment-policy"
 VERSION = 1
 WHAT = "policy checkpoint of the A²-style alignment network"
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "alignment_v1.pt"
-# The shipped ``a2`` place half: the same network trained from scratch on the original data plus
-# behaviour-cloning data from pick-n-place episodes with real grasps (docs/models.md).
-PLACE_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("alignment_place_v1.pt")
 REGENERATE_HINT = ("regenerate it with `python -m policies.alignment.data --task pick` and `--task place`, then "
                    "`python -m policies.alignment.train --out <checkpoint>`, or restore the shipped file with "
                    "`git checkout policies/checkpoints/alignment_v1.pt`")
