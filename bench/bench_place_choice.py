@@ -7,7 +7,11 @@ alignment policy's place half then chooses among the same place proposals, and t
 *right* when it fits the instruction (:func:`eval.rollout.place_choice`: a candidate of the
 relation's kind on a valid reference, or a free spot for an out-region relation). No place is
 executed: this measures the choice, not the primitive. Episodes whose oracle pick phase ends the
-episode (no target lifted) are counted apart.
+episode (no target lifted) are counted apart. A second figure, *aimed*, is geometric: for an
+out-region relation, the chosen spot lies within ``NEAR_MAX_CENTRE`` (m) of a reference's footprint
+(seen in the cloud), whichever object the candidate was made for — the verdict judges the landed
+object's distance, not the candidate's object, so a ring spot of a neighbour can still be "near" the
+reference; in-region choices count as for *right*.
 
 With ``--fresh N`` the scenes are instead N fresh random piles of **seen** objects (env seeds
 ``--fresh-seed + i``, never benchmark cases): training-distribution scenes, fair to tune on, with
@@ -50,9 +54,11 @@ def main() -> None:
 
     import graspenvs  # noqa: F401  (registers the env ids)
     from eval.rollout import place_choice
+    from grasp_models.place_proposer import NEAR_MAX_CENTRE
     from grasp_models.registry import make_place_proposer, make_proposer
     from graspenvs.cases import CASE_SEED_BASE, ENV_IDS, load_cases
     from graspenvs.proposals import propose_for_phase
+    from graspenvs.relations import Footprint
     from graspenvs.threads import limit_blas_threads
     from policies.alignment.data import oracle_pick_until_place
     from policies.alignment.policy import AlignmentPolicy
@@ -64,6 +70,7 @@ def main() -> None:
     variants = {(v if len(args.checkpoints) == 1 else f"{v} {c or 'shipped'}"): AlignmentPolicy(c, shape_grounding=v)
                 for c in args.checkpoints for v in args.variants}
     right = {v: [] for v in variants}
+    aimed = {v: [] for v in variants}
     no_place = 0
     t0 = time.perf_counter()
     rows = []
@@ -85,12 +92,18 @@ def main() -> None:
             continue
         obs, info = state
         proposals = propose_for_phase(obs, info, proposer, place_proposer, rng, env.action_space, {})
+        seg, pts = obs["segmentation"], obs["points"]
+        footprints = [Footprint.of_vertices(pts[(seg == r) & (pts[:, 2] > 0.005)])
+                      for r in info["reference_indices"] if np.count_nonzero(seg == r) >= 3]
         marks = []
         for name, policy in variants.items():
             policy.reset(seed + 1)  # as PhasePolicy seeds its place half
-            ok = place_choice(proposals, policy.act(obs, proposals, info), info)["chosen_right"]
+            choice = policy.act(obs, proposals, info)
+            ok = place_choice(proposals, choice, info)["chosen_right"]
+            near = any(f.signed_distance(proposals.positions[choice, :2]) <= NEAR_MAX_CENTRE for f in footprints)
             right[name].append(ok)
-            marks.append("R" if ok else "w")
+            aimed[name].append(near if info["relation_region"] == "out" else ok)
+            marks.append(("R" if ok else "w") + ("a" if aimed[name][-1] else "-"))
         rows.append(f"{key}  {' '.join(marks)}  {info['instruction']!r}")
     env.close()
     print("\n".join(rows))
@@ -99,7 +112,8 @@ def main() -> None:
     print(f"\n{args.task}, {where}: {n} place decisions ({no_place} episodes ended before the place phase), "
           f"{time.perf_counter() - t0:.0f} s")
     for name, marks in right.items():
-        print(f"  shape_grounding={name:20s} right {sum(marks):3d} / {n}  ({100 * sum(marks) / max(n, 1):.1f} %)")
+        print(f"  shape_grounding={name:20s} right {sum(marks):3d} / {n}  ({100 * sum(marks) / max(n, 1):.1f} %)   "
+              f"aimed {sum(aimed[name]):3d} / {n}  ({100 * sum(aimed[name]) / max(n, 1):.1f} %)")
     if len(variants) == 2:
         (na, a), (nb, b) = ((k, np.array(m, bool)) for k, m in right.items())
         print(f"  discordant pairs: only {na!r} right {int((a & ~b).sum())}, only {nb!r} right {int((~a & b).sum())}")

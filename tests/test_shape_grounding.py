@@ -128,3 +128,18 @@ def test_an_unknown_reference_keeps_the_colour_on_the_object_whose_shape_fits(tw
     for text in ("put it near the red block", "give me the red cube", "put it near the cube"):
         colour = colour_match(points[:, 3:], mask, text)
         np.testing.assert_array_equal(sg.disambiguate_reference(text, obs, points, mask, colour), colour)
+
+
+def test_the_policy_keeps_a_seen_labels_colour_on_the_named_shape_by_default(two_red_objects):
+    from policies.alignment.policy import ground_clause
+
+    obs, points, mask, seg = two_red_objects
+    text = "put it near the red block"  # a seen label beside a red can
+    plain = colour_match(points[:, 3:], mask, text)
+    _, default = ground_clause(text, obs, points, mask)
+    assert default[seg == 0, 1].mean() == pytest.approx(plain[seg == 0, 1].mean())   # the block keeps it
+    assert default[seg == 1, 1].mean() < 0.5 * plain[seg == 1, 1].mean()            # the can loses it
+    for mode in ("unseen", "off"):
+        np.testing.assert_array_equal(ground_clause(text, obs, points, mask, mode)[1], plain)
+    with pytest.raises(ValueError, match="shape_grounding: expected"):
+        ground_clause(text, obs, points, mask, "yes")

@@ -18,6 +18,25 @@ from policies.alignment.checkpoint import load_checkpoint
 from policies.heuristic import FailedGraspMemory
 
 SHAPE_GROUNDING_MODES = ("unseen", "all", "off")  # AlignmentPolicy(shape_grounding=…)
+# The default: every coloured place reference, seen labels too (chosen on val and on fresh seen-object
+# scenes, docs/models.md "Shape grounding for seen labels too"; references that are not seen labels,
+# e.g. the unseen split's, are grounded the same way in "unseen" and "all").
+DEFAULT_SHAPE_GROUNDING = "all"
+
+
+def ground_clause(text: str, obs: dict[str, Any], points: np.ndarray, point_mask: np.ndarray,
+                  shape_grounding: str = DEFAULT_SHAPE_GROUNDING) -> tuple[np.ndarray, np.ndarray]:
+    """The network's language inputs for the clause ``text``: (instruction (384,), colour (M, 2)) of the
+    sampled ``points`` (M, 6), as the policy and the RL observation (:mod:`policies.rl.observation`) feed
+    them. ``shape_grounding`` (:data:`SHAPE_GROUNDING_MODES`): where the colour match of a coloured place
+    reference is kept on the same-coloured object whose shape fits its name
+    (:func:`~grasp_models.language.shape_grounding.disambiguate_reference`) — ``"all"`` for every one,
+    ``"unseen"`` only for references that are not seen labels, ``"off"`` never (the colour match alone)."""
+    if shape_grounding not in SHAPE_GROUNDING_MODES:
+        raise ValueError(f"shape_grounding: expected {SHAPE_GROUNDING_MODES}, got {shape_grounding!r}")
+    if shape_grounding == "off":
+        return grounded_text(text, points, point_mask)
+    return grounded_observation(text, obs, points, point_mask, seen_labels=shape_grounding == "all")
 
 
 class AlignmentPolicy:
@@ -37,16 +56,16 @@ class AlignmentPolicy:
             core to the simulator); None keeps torch's setting.
         name: the policy's name in records (``a2`` = behaviour-cloned; ``ppo`` = trained by PPO).
         shape_grounding: where the colour match of a place reference is kept on the same-coloured
-            object whose shape fits its name (:func:`~grasp_models.language.shape_grounding.disambiguate_reference`):
-            ``"unseen"`` for references that are not seen labels, ``"all"`` for every coloured
-            reference, ``"off"``: the colour match alone (an ablation).
+            object whose shape fits its name (:func:`ground_clause`): ``"all"`` (default) for every
+            coloured reference, ``"unseen"`` for references that are not seen labels, ``"off"``: the
+            colour match alone (an ablation).
     """
 
     name = "a2"
     privileged = False
 
     def __init__(self, checkpoint: str | Path | None = None, seed: int | None = None, threads: int | None = 1,
-                 name: str = "a2", shape_grounding: str = "unseen"):
+                 name: str = "a2", shape_grounding: str = DEFAULT_SHAPE_GROUNDING):
         if shape_grounding not in SHAPE_GROUNDING_MODES:
             raise ValueError(f"shape_grounding: expected {SHAPE_GROUNDING_MODES}, got {shape_grounding!r}")
         self.name = name
@@ -68,17 +87,13 @@ class AlignmentPolicy:
         The network sees the instruction's clause for ``phase`` (pick-n-place instructions join a
         pick and a place clause: :func:`graspenvs.language.instruction_for_phase`), as its MiniLM
         embedding projected onto the seen sentences, and each point's match to the clause's colour
-        name (:mod:`grasp_models.language.grounding`; both cached per distinct clause); for a place
-        reference that is not a seen label, the colour match stays on the same-coloured object whose
-        shape fits the name (:mod:`grasp_models.language.shape_grounding`).
+        name (:mod:`grasp_models.language.grounding`; both cached per distinct clause); for a coloured
+        place reference, the colour match stays on the same-coloured object whose shape fits the name
+        (:func:`ground_clause`).
         """
         points, point_mask = sample_scene_points(obs, self.num_points, self.rng, region=region)
         text = instruction_for_phase(obs["instruction"], phase)
-        if self.shape_grounding == "off":
-            instruction, colour = grounded_text(text, points, point_mask)
-        else:
-            instruction, colour = grounded_observation(text, obs, points, point_mask,
-                                                       seen_labels=self.shape_grounding == "all")
+        instruction, colour = ground_clause(text, obs, points, point_mask, self.shape_grounding)
         x = [torch.from_numpy(proposal_features(proposals))[None], torch.ones(1, len(proposals)),
              torch.from_numpy(points)[None], torch.from_numpy(point_mask)[None],
              torch.from_numpy(instruction)[None], torch.from_numpy(colour)[None]]

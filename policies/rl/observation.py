@@ -7,7 +7,8 @@ changes two things, so the network the agent trains is exactly :class:`policies.
 * ``instruction`` (384,) — the clause's MiniLM embedding **projected onto the seen sentences**
   (:meth:`grasp_models.language.grounding.SeenProjection.project`) instead of the wrapper's text;
 * ``colour`` (M, 2) — each observed point's match to the clause's colour name
-  (:func:`grasp_models.language.grounding.colour_match`; zeros without a colour word).
+  (:func:`grasp_models.language.grounding.colour_match`; zeros without a colour word), kept on the
+  object whose shape fits a place reference's name as the policy does (:func:`policies.alignment.policy.ground_clause`).
 
 It also offers ``action_masks()`` (the method sb3-contrib's ``MaskablePPO`` calls): the real
 proposals, minus grasps that already failed in this episode while others remain
@@ -24,10 +25,10 @@ import numpy as np
 from gymnasium import spaces
 
 from grasp_models.language.grounding import COLOUR_FEATURES
-from grasp_models.language.shape_grounding import grounded_observation
 from grasp_models.language.text_embedding import EMBEDDING_DIM
 from graspenvs.language import instruction_for_phase
 from graspenvs.proposal_wrapper import ProposalActionWrapper
+from policies.alignment.policy import ground_clause
 from policies.heuristic import FailedGraspMemory
 
 
@@ -50,7 +51,7 @@ class GroundedProposals(gym.Wrapper):
         phase = base.last_info.get("phase", "grasp")
         text = instruction_for_phase(base.last_obs["instruction"], phase)
         obs = dict(obs)
-        obs["instruction"], obs["colour"] = grounded_observation(text, base.last_obs, obs["points"], obs["point_mask"])
+        obs["instruction"], obs["colour"] = ground_clause(text, base.last_obs, obs["points"], obs["point_mask"])
         mask = obs["proposal_mask"] > 0
         if phase != "place" and mask.any():
             mask[: len(base.proposals)] &= self.memory.allowed(base.proposals)
