@@ -17,8 +17,10 @@ Embeddings", ICLR 2014):
    the mean over the categories; its **shape score** for a reference phrase is the cosine between
    that vector and the phrase's embedding without its colour word ("pyramid", "hex block"), both
    names inside the context :data:`NOUN_CONTEXT`.
-4. **Use** (:func:`disambiguate_reference`): only for a place clause whose reference names a colour and
-   is *not* a seen label (:meth:`~grasp_models.language.grounding.SeenProjection.known_reference`):
+4. **Use** (:func:`disambiguate_reference`): for a place clause whose reference names a colour and
+   is *not* a seen label (:meth:`~grasp_models.language.grounding.SeenProjection.known_reference`), or
+   any coloured reference with ``seen_labels`` (what the A²-style policy asks for by default,
+   :func:`policies.alignment.policy.ground_clause`):
    the points whose colour matches are split into objects (connectivity within
    :data:`CLUSTER_RADIUS`, on the full camera cloud; the held object, near the TCP, and the robot,
    whose blobs start above :data:`MAX_OBJECT_BOTTOM`, are left out),
