@@ -142,3 +142,40 @@ def test_bad_checkpoints_give_clear_errors(tmp_path):
     save_checkpoint(old, net, {k: v for k, v in cfg.items() if k != "text_features"}, meta)
     with pytest.raises(ValueError, match="other text inputs.*hashed n-grams"):
         AlignmentPolicy(old)
+
+
+def _probe_scene(rng):
+    """A synthetic observation: 600 object points in three 4 cm blobs on the table (x = 0, 0.1, 0.2 m)."""
+    centres = np.array([[0.0, 0.0, 0.03], [0.1, 0.0, 0.03], [0.2, 0.0, 0.03]])
+    pts = np.concatenate([c + rng.uniform(-0.02, 0.02, (200, 3)) for c in centres]).astype(np.float32)
+    return {"points": pts, "valid": np.ones(len(pts), np.float32), "rgb": np.full((len(pts), 3), 128, np.uint8),
+            "segmentation": np.repeat(np.arange(3), 200), "tcp_pose": np.array([0.0, 0.0, 0.5, 0, 1, 0, 0]),
+            "instruction": "give me the lemon"}
+
+
+@pytest.mark.parametrize("probe_peak, expected", [(9.0, 2), (4.0, 0)])
+def test_clear_way_lifts_the_proposal_nearest_to_where_the_network_sees_the_target(monkeypatch, probe_peak, expected):
+    """The network's logits are replaced by a known field: proposals 0 (best logit, at x = 0) .. 2 (worst,
+    at x = 0.16); the probes peak at x = 0.2 (the named object, no proposal on it). A probe ``probe_peak``
+    logits above the best proposal clears the way (proposal 2, nearest to the peak) only beyond
+    CLEAR_WAY_MARGIN; clear_way=False always takes the best logit."""
+    from graspenvs.grasp_set import GraspSet
+    from policies.alignment.policy import CLEAR_WAY_MARGIN, PROBE_WIDTH
+
+    assert 4.0 < CLEAR_WAY_MARGIN < 9.0
+    obs = _probe_scene(np.random.default_rng(0))
+    proposals = GraspSet(np.array([[0.0, 0.0, 0.04], [0.08, 0.0, 0.04], [0.16, 0.0, 0.04]]),
+                         np.tile([0.0, 1.0, 0.0, 0.0], (3, 1)), np.full(3, 0.05), np.array([0.9, 0.8, 0.7]))
+    given = np.array([0.0, -1.0, -2.0])
+
+    def score(self, grasps, scene):
+        if np.all(grasps.widths == PROBE_WIDTH):  # the probes: a peak at the blob at x = 0.2
+            return probe_peak - 50.0 * np.abs(grasps.positions[:, 0] - 0.2)
+        return given.copy()
+
+    monkeypatch.setattr(AlignmentPolicy, "score", score)
+    for clear_way, want in ((True, expected), (False, 0)):
+        policy = AlignmentPolicy(seed=0, clear_way=clear_way)
+        assert policy.act(obs, proposals, {"phase": "grasp", "attempts": 0}) == want
+    # a place decision never clears the way
+    assert AlignmentPolicy(seed=0).act(obs, proposals, {"phase": "place"}) == 0
