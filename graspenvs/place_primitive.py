@@ -44,6 +44,7 @@ from graspenvs.grasp_primitive import (
 from graspenvs.hand_clearance import descent_hits, hand_boxes, held_contact_height
 from graspenvs.held_object import HeldPose
 from graspenvs.motion import gripper_action, min_jerk_path, straight_line
+from graspenvs.sapien_handles import capped_depenetration
 
 RELEASE_DEPTH = 0.01       # m: the descent aims the object's lowest point this far below the target
 #                            surface, so that it ends on contact, not in the air, when the surface
@@ -61,6 +62,9 @@ SLOW_SPACING = 0.004       # ... to this many m per control step (0.08 m/s)
 CARRY_PEAK_SPEED = 1.0     # rad/s: the fastest joint's peak speed during the carry (minimum jerk)
 CARRY_HOLD_STEPS = 6       # control steps still after the carry, before the second estimate
 OPEN_STEPS = 6             # control steps to open the gripper
+RELEASE_DEPENETRATION = 0.1  # m/s: the held object's depenetration speed cap while the hand opens and
+#                              backs off (sapien_handles.capped_depenetration): a bowl held by its rim,
+#                              squeezed into the pads, left them at 1.6 m/s and slid 36 cm without it
 CLOSED = gripper_action(-0.02)
 OPEN = gripper_action(0.08)
 
@@ -333,9 +337,10 @@ def execute_place(env, held: int, place: PlaceAction) -> PlaceOutcome:
         if any(f > CONTACT_FORCE for key, f in forces.items() if key not in ("finger", "robot")):
             in_contact = True
             break
-    for _ in range(OPEN_STEPS):
-        env.control_step(descent[reached], OPEN)
-    for q in reversed(descent[:reached]):  # straight back up the way it came
-        env.control_step(q, OPEN)
-    env.control_step(above_q, OPEN)
+    with capped_depenetration(env.objects[held], RELEASE_DEPENETRATION):
+        for _ in range(OPEN_STEPS):
+            env.control_step(descent[reached], OPEN)
+        for q in reversed(descent[:reached]):  # straight back up the way it came
+            env.control_step(q, OPEN)
+        env.control_step(above_q, OPEN)
     return PlaceOutcome(True, "", in_contact, time.perf_counter() - t0)

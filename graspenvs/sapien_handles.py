@@ -12,11 +12,13 @@ these fields breaks this module only.
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from typing import Any
 
 import sapien
 
-__all__ = ["entity", "is_kinematic", "rigid_bodies", "scene_object", "set_can_sleep", "set_kinematic"]
+__all__ = ["capped_depenetration", "entity", "is_kinematic", "rigid_bodies", "scene_object", "set_can_sleep", "set_kinematic"]
 
 
 def scene_object(struct: Any) -> Any:
@@ -60,3 +62,24 @@ def set_can_sleep(actor: Any, can_sleep: bool) -> None:
 
 def is_kinematic(actor: Any) -> bool:
     return bool(rigid_bodies(actor)[0].kinematic)
+
+
+@contextlib.contextmanager
+def capped_depenetration(actor: Any, speed: float) -> Iterator[None]:
+    """Within the block, PhysX pushes ``actor`` out of what it overlaps at ≤ ``speed`` (m/s) — its
+    rigid bodies' ``max_depenetration_velocity``, unbounded (1e32) by default; restored on exit.
+
+    Why: a grip squeezes an object into the finger pads, and the overlap is what holds it; when the
+    fingers open, the overlap left on one side was resolved at full speed and kicked the object away
+    (docs/platform.md, "Objects kicked away at release"). Capped for the whole grip, the same overlap
+    holds nothing and grasps slip, so the cap is for the release only.
+    """
+    bodies = rigid_bodies(actor)
+    before = [b.max_depenetration_velocity for b in bodies]
+    for b in bodies:
+        b.max_depenetration_velocity = float(speed)
+    try:
+        yield
+    finally:
+        for b, v in zip(bodies, before):
+            b.max_depenetration_velocity = v

@@ -206,3 +206,39 @@ def test_a_place_the_ik_cannot_reach_from_the_tilted_lift_pose_is_reached_from_t
         assert info["success"], info["verdict"]
     finally:
         e.close()
+
+
+def test_a_bowl_held_by_its_rim_stays_where_it_is_let_go():
+    """Fresh seen scene 1 700 014, the orange bowl taken by its rim with the oracle's grasp there, set near
+    the chocolate box: squeezed into the pads, the bowl was kicked out of the opening hand (in the oracle's
+    rollout at 1.6 m/s, 36 cm; replayed here without the cap, 6.8 cm). With the depenetration capped during
+    the release it stays within 2 cm of where it was let go, and the place holds."""
+    from graspenvs.place_primitive import RELEASE_DEPENETRATION
+    from graspenvs.sapien_handles import rigid_bodies
+
+    e = gym.make("graspenvs/ClutterPickPlace-v0", num_objects=15)
+    try:
+        e.reset(seed=1_700_014)
+        base = e.unwrapped
+        grasp = [-0.1595201, -0.1447318, 0.0874675, 0.0328686, -0.8948517, 0.4384733, -0.0768191, 0.0491176]
+        _, _, _, _, info = e.step(np.array(grasp, dtype=np.float32))
+        assert info["phase"] == "place" and info["held_index"] == 4, info
+        bowl = base.objects[4]
+        default = rigid_bodies(bowl)[0].max_depenetration_velocity
+        assert default > 1e3 * RELEASE_DEPENETRATION  # PhysX's default: unbounded
+        landed = []
+        step = base.control_step
+
+        def watch(q, gripper):  # the bowl's position when the hand starts to open
+            if gripper > 0 and not landed:
+                landed.append(bowl.pose.p[0].numpy().copy())
+            step(q, gripper)
+
+        base.control_step = watch
+        _, _, terminated, _, info = e.step(np.array([0.0923811, 0.3219341, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0], dtype=np.float32))
+        slid = np.linalg.norm(bowl.pose.p[0].numpy()[:2] - landed[0][:2])
+        assert slid < 0.02, f"the bowl slid {slid:.3f} m after the release"
+        assert terminated and info["success"], info["verdict"]
+        assert rigid_bodies(bowl)[0].max_depenetration_velocity == default  # restored after the release
+    finally:
+        e.close()
