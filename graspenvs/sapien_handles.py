@@ -71,8 +71,8 @@ def capped_depenetration(actor: Any, speed: float) -> Iterator[None]:
 
     Why: a grip squeezes an object into the finger pads, and the overlap is what holds it; when the
     fingers open, the overlap left on one side was resolved at full speed and kicked the object away
-    (docs/platform.md, "Objects kicked away at release"). Capped for the whole grip, the same overlap
-    holds nothing and grasps slip, so the cap is for the release only.
+    (docs/platform.md, "Objects kicked away at release"). Capped from the start of a grip, grasps that
+    held before slipped (docs/platform.md), so the cap is for the release only.
     """
     bodies = rigid_bodies(actor)
     before = [b.max_depenetration_velocity for b in bodies]
