@@ -24,6 +24,12 @@ SHAPE_GROUNDING_MODES = ("unseen", "all", "off")  # AlignmentPolicy(shape_ground
 DEFAULT_SHAPE_GROUNDING = "all"
 
 
+def check_shape_grounding(mode: str) -> None:
+    """ValueError unless ``mode`` is one of :data:`SHAPE_GROUNDING_MODES`."""
+    if mode not in SHAPE_GROUNDING_MODES:
+        raise ValueError(f"shape_grounding: expected {SHAPE_GROUNDING_MODES}, got {mode!r}")
+
+
 def ground_clause(text: str, obs: dict[str, Any], points: np.ndarray, point_mask: np.ndarray,
                   shape_grounding: str = DEFAULT_SHAPE_GROUNDING) -> tuple[np.ndarray, np.ndarray]:
     """The network's language inputs for the clause ``text``: (instruction (384,), colour (M, 2)) of the
@@ -32,8 +38,7 @@ def ground_clause(text: str, obs: dict[str, Any], points: np.ndarray, point_mask
     reference is kept on the same-coloured object whose shape fits its name
     (:func:`~grasp_models.language.shape_grounding.disambiguate_reference`) — ``"all"`` for every one,
     ``"unseen"`` only for references that are not seen labels, ``"off"`` never (the colour match alone)."""
-    if shape_grounding not in SHAPE_GROUNDING_MODES:
-        raise ValueError(f"shape_grounding: expected {SHAPE_GROUNDING_MODES}, got {shape_grounding!r}")
+    check_shape_grounding(shape_grounding)
     if shape_grounding == "off":
         return grounded_text(text, points, point_mask)
     return grounded_observation(text, obs, points, point_mask, seen_labels=shape_grounding == "all")
@@ -66,8 +71,7 @@ class AlignmentPolicy:
 
     def __init__(self, checkpoint: str | Path | None = None, seed: int | None = None, threads: int | None = 1,
                  name: str = "a2", shape_grounding: str = DEFAULT_SHAPE_GROUNDING):
-        if shape_grounding not in SHAPE_GROUNDING_MODES:
-            raise ValueError(f"shape_grounding: expected {SHAPE_GROUNDING_MODES}, got {shape_grounding!r}")
+        check_shape_grounding(shape_grounding)
         self.name = name
         self.shape_grounding = shape_grounding
         self.net, self.config, self.meta = load_checkpoint(checkpoint)
