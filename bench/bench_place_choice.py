@@ -18,8 +18,8 @@ With ``--fresh N`` the scenes are instead N fresh random piles of **seen** objec
 the seen labels' same-coloured distractors the validation split's stand-ins rarely have.
 
 Variants are values of :class:`policies.alignment.policy.AlignmentPolicy`'s ``shape_grounding``
-(``unseen``: the shipped default; ``all``: also seen labels; ``off``: colour match alone), for each
-of ``--checkpoints`` (default: the shipped one).
+(``all``: the shipped default, every coloured reference; ``unseen``: only references that are not
+seen labels; ``off``: colour match alone), for each of ``--checkpoints`` (default: the shipped one).
 
 Run: ``.venv/bin/python bench/bench_place_choice.py [--task pickplace|place] [--split val] [--runs 1]``
 """
@@ -45,7 +45,7 @@ def main() -> None:
     ap.add_argument("--fresh-seed", type=int, default=1_500_000,
                     help="env seed of the first fresh scene (never a benchmark or val seed)")
     ap.add_argument("--proposer", default="diffusion", help="grasp proposer of the oracle's pick phase")
-    ap.add_argument("--variants", nargs="+", default=["unseen"], help="shape_grounding values to compare")
+    ap.add_argument("--variants", nargs="+", default=["all"], help="shape_grounding values to compare")
     ap.add_argument("--checkpoints", nargs="+", default=[None],
                     help="alignment checkpoints to compare (default: the shipped one)")
     args = ap.parse_args()

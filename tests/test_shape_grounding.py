@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -74,6 +76,23 @@ def test_classifier_fits_round_trips_and_names_a_corrupt_file(tmp_path):
     (tmp_path / "bad.json").write_text('{"format": "graspenvs shape classifier v1", "descriptor": []}')
     with pytest.raises(ValueError, match="bad.json.*regenerate"):
         shape_classifier.ShapeClassifier.load(tmp_path / "bad.json")
+    # a hidden layer whose width does not fit the output layer is refused, naming the file
+    d = json.loads((tmp_path / "c.json").read_text())
+    d["hidden"][0]["bias"] = d["hidden"][0]["bias"][:-1]
+    (tmp_path / "cut.json").write_text(json.dumps(d))
+    with pytest.raises(ValueError, match="cut.json.*regenerate"):
+        shape_classifier.ShapeClassifier.load(tmp_path / "cut.json")
+    # a v1 file (logistic regression, no hidden layer) still reads and predicts as one
+    lr = shape_classifier.train(x, y, hidden=())
+    d = json.loads((tmp_path / "c.json").read_text())
+    d.update(format="graspenvs shape classifier v1", coefficients=lr.weight.tolist(), bias=lr.bias.tolist(),
+             mean=lr.mean.tolist(), std=lr.std.tolist())
+    del d["hidden"]
+    (tmp_path / "v1.json").write_text(json.dumps(d))
+    np.testing.assert_allclose(shape_classifier.ShapeClassifier.load(tmp_path / "v1.json").predict_proba(x),
+                               lr.predict_proba(x))
+    # the same data fits the same classifier
+    np.testing.assert_array_equal(shape_classifier.train(x, y).predict_proba(x), clf.predict_proba(x))
 
 
 def test_missing_classifier_file_says_reinstall_for_the_shipped_one_and_how_to_make_one_otherwise(tmp_path):

@@ -60,7 +60,7 @@ def wheel(tmp_path_factory) -> Path:
 def test_every_data_file_of_the_packages_is_in_the_wheel(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = data_files()
-    assert {"graspenvs/objects/catalogue.json", "grasp_models/checkpoints/shape_classifier_v1.json",
+    assert {"graspenvs/objects/catalogue.json", "grasp_models/checkpoints/shape_classifier_v2.json",
             "grasp_models/diffusion/config.json", "policies/checkpoints/alignment_v1.pt"} <= set(expected)
     assert {f"{pkg}/py.typed" for pkg in PACKAGES} <= set(expected)
     missing = [f for f in expected if f not in names]

@@ -1,10 +1,10 @@
-"""Collect seen-object shape descriptors and fit the shape classifier (the shipped ``shape_classifier_v1.json``).
+"""Collect seen-object shape descriptors and fit the shape classifier (the shipped ``shape_classifier_v2.json``).
 
 Each object of ``--scenes`` seen pick scenes is described from the points the grounding would use
 (:func:`collect`); the classifier is fitted on the first 75 % and scored on the rest, then refitted on
 all of them and written with its data's summary.
 
-Run: ``python -m grasp_models.language.fit_shape_classifier --scenes 120``
+Run: ``python -m grasp_models.language.fit_shape_classifier`` (480 scenes, ~8 min on one core).
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> None:
     import time
 
     ap = argparse.ArgumentParser(description="Collect seen-object shape descriptors and fit the shape classifier.")
-    ap.add_argument("--scenes", type=int, default=120, help="seen pick scenes (the last quarter is held out)")
+    ap.add_argument("--scenes", type=int, default=480, help="seen pick scenes (the last quarter is held out)")
     ap.add_argument("--seed", type=int, default=700000, help="scene seed for the first scene")
     ap.add_argument("--out", default=str(CHECKPOINT), help="classifier file (JSON)")
     args = ap.parse_args(argv)
@@ -62,14 +62,17 @@ def main(argv: list[str] | None = None) -> None:
     x, y = collect(args.scenes, args.seed)
     n_fit = round(0.75 * len(x))
     held = train(x[:n_fit], y[:n_fit])
-    acc = float(np.mean([held.categories[int(i)] == t for i, t in
-                         zip(held.predict_proba(x[n_fit:]).argmax(1), y[n_fit:], strict=True)]))
+    proba = held.predict_proba(x[n_fit:])
+    truth = np.array([held.categories.index(t) if t in held.categories else -1 for t in y[n_fit:]])
+    acc = float(np.mean(proba.argmax(1) == truth))
+    nll = float(-np.mean(np.log(np.where(truth >= 0, proba[np.arange(len(truth)), truth], 0.0) + 1e-12)))
     clf = train(x, y)
     meta = {"scenes": args.scenes, "seed": args.seed, "objects": len(x), "held_out_accuracy": round(acc, 3),
+            "held_out_nll": round(nll, 3),
             "command": "python -m grasp_models.language.fit_shape_classifier " + " ".join(argv or [])}
     clf.save(args.out, meta)
     print(f"{len(x)} objects, {len(clf.categories)} seen categories; held-out accuracy (fit on the first 75 %) "
-          f"{acc:.3f}; {time.perf_counter() - t0:.0f} s → {args.out}")
+          f"{acc:.3f}, mean negative log-likelihood {nll:.3f}; {time.perf_counter() - t0:.0f} s → {args.out}")
 
 
 if __name__ == "__main__":
