@@ -162,3 +162,17 @@ def test_the_policy_keeps_a_seen_labels_colour_on_the_named_shape_by_default(two
         np.testing.assert_array_equal(ground_clause(text, obs, points, mask, mode)[1], plain)
     with pytest.raises(ValueError, match="shape_grounding: expected"):
         ground_clause(text, obs, points, mask, "yes")
+
+
+def test_a_reference_that_is_all_colour_name_is_scored_by_its_noun():
+    # "lemon", "banana", "green apple" are names of the XKCD colour table: the colour match takes the
+    # whole phrase, and the shape score must still compare the objects with the fruit, not with nothing
+    assert [sg.shape_name(r) for r in ("lemon", "green apple", "teal cross block", "red mug")] == \
+        ["lemon", "apple", "cross block", "mug"]
+    d = len(shape_descriptor.DESCRIPTOR_NAMES)
+    clf = shape_classifier.ShapeClassifier(("apple", "block", "bottle"), np.zeros(d), np.ones(d),
+                                           np.eye(d, 3) * 10.0, np.zeros(3))
+    apple_like, block_like = np.eye(d)[0], np.eye(d)[1]
+    for reference in ("green apple", "apple"):
+        scores = sg.shape_scores(reference, np.stack([apple_like, block_like]), clf)
+        assert scores[0] > scores[1] + 0.3, reference

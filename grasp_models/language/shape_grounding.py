@@ -15,7 +15,8 @@ Embeddings", ICLR 2014):
 3. **ConSE** (:func:`shape_scores`): an object's semantic vector is Σ_c p(c | object) · e(c) over its
    :data:`CONSE_TOP` most likely seen categories, e(c) the MiniLM embedding of the category name minus
    the mean over the categories; its **shape score** for a reference phrase is the cosine between
-   that vector and the phrase's embedding without its colour word ("pyramid", "hex block"), both
+   that vector and the phrase's embedding without its colour word ("pyramid", "hex block"; the last word
+   when the colour table's name is the whole phrase: "lemon", "green apple" → "apple"), both
    names inside the context :data:`NOUN_CONTEXT`.
 4. **Use** (:func:`disambiguate_reference`): for a place clause whose reference names a colour and
    is *not* a seen label (:meth:`~grasp_models.language.grounding.SeenProjection.known_reference`), or
@@ -47,6 +48,7 @@ from scipy.spatial import cKDTree
 from grasp_models.language.grounding import (
     colour_match,
     grounded_text,
+    normalise_text,
     parse_place_clause,
     seen_projection,
     without_colour_words,
@@ -80,6 +82,13 @@ def _category_embeddings(categories: tuple[str, ...]) -> np.ndarray:
     return encode_texts([NOUN_CONTEXT.format(c) for c in categories])
 
 
+def shape_name(reference: str) -> str:
+    """The reference phrase without its colour word ("teal cross block" → "cross block"); when the
+    colour table's name is the whole phrase ("lemon", "banana", "green apple" are XKCD colours), its
+    last word, the noun ("apple")."""
+    return without_colour_words(reference) or normalise_text(reference).split()[-1]
+
+
 def shape_scores(reference: str, descriptors: np.ndarray, classifier: ShapeClassifier | None = None) -> np.ndarray:
     """(N,) ConSE cosine between the reference phrase (its colour word removed) and each object (module doc)."""
     clf = classifier or shipped_classifier()
@@ -94,7 +103,7 @@ def shape_scores(reference: str, descriptors: np.ndarray, classifier: ShapeClass
     np.put_along_axis(keep, top, np.take_along_axis(proba, top, 1), 1)
     vec = keep @ emb
     vec /= np.linalg.norm(vec, axis=1, keepdims=True).clip(1e-9)
-    u = embed_instruction(NOUN_CONTEXT.format(without_colour_words(reference))) - centre
+    u = embed_instruction(NOUN_CONTEXT.format(shape_name(reference))) - centre
     return vec @ (u / max(float(np.linalg.norm(u)), 1e-9))
 
 
