@@ -76,7 +76,7 @@ def test_classifier_fits_round_trips_and_names_a_corrupt_file(tmp_path):
     (tmp_path / "bad.json").write_text('{"format": "graspenvs shape classifier v1", "descriptor": []}')
     with pytest.raises(ValueError, match="bad.json.*regenerate"):
         shape_classifier.ShapeClassifier.load(tmp_path / "bad.json")
-    # a hidden layer whose width does not fit the output layer is refused, naming the file
+    # a hidden layer whose arrays do not fit each other is refused, naming the file
     d = json.loads((tmp_path / "c.json").read_text())
     d["hidden"][0]["bias"] = d["hidden"][0]["bias"][:-1]
     (tmp_path / "cut.json").write_text(json.dumps(d))

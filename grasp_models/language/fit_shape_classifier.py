@@ -4,7 +4,7 @@ Each object of ``--scenes`` seen pick scenes is described from the points the gr
 (:func:`collect`); the classifier is fitted on the first 75 % and scored on the rest, then refitted on
 all of them and written with its data's summary.
 
-Run: ``python -m grasp_models.language.fit_shape_classifier`` (480 scenes, ~8 min on one core).
+Run: ``python -m grasp_models.language.fit_shape_classifier`` (480 scenes, ~9 min on one core: 529 s measured).
 """
 
 from __future__ import annotations
