@@ -102,7 +102,7 @@ def train(descriptors: np.ndarray, labels: list[str], hidden: tuple[int, ...] = 
     layers = []
     for a, b in itertools.pairwise(sizes):
         w = torch.empty(a, b, dtype=torch.float64)
-        torch.nn.init.kaiming_uniform_(w.T, a=5 ** 0.5, generator=gen)  # nn.Linear's default initialisation
+        torch.nn.init.kaiming_uniform_(w.T, a=5 ** 0.5, generator=gen)  # nn.Linear's weight initialisation; biases start at 0
         layers.append((w.requires_grad_(), torch.zeros(b, dtype=torch.float64, requires_grad=True)))
     opt = torch.optim.AdamW([t for layer in layers for t in layer], lr=lr, weight_decay=weight_decay)
     for _ in range(steps):
