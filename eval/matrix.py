@@ -33,7 +33,7 @@ from eval.results import load_result_summary
 from eval.run import run_eval
 from eval.table import print_table4, provenance_lines, table4_markdown
 from grasp_models.registry import proposer_names
-from graspenvs.cases import REPORT_SPLITS, SPLITS
+from graspenvs.cases import CASE_COUNTS, REPORT_SPLITS, SPLITS
 from graspenvs.executor import make_executor
 from policies.registry import policy_names
 
@@ -62,9 +62,12 @@ def _cell_complete(cell: Path, task: str, split: str, runs: int, max_cases: int 
 def cells(tasks, splits, policies, proposers) -> list[tuple[str, str, str, str, str]]:
     """(task, split, policy, proposer, dir name) of every cell; place cells once per policy, always run
     with :data:`PLACE_CELL_PROPOSER` (unused in a place episode), so a later matrix with other
-    ``proposers`` resumes them instead of being refused for changed settings."""
+    ``proposers`` resumes them instead of being refused for changed settings. A task / split pair
+    without cases (pick has no val-novel cases) has no cells."""
     out = []
     for task, split, policy in itertools.product(tasks, splits, policies):
+        if (task, split) not in CASE_COUNTS:
+            continue
         for proposer in ((PLACE_CELL_PROPOSER,) if task == "place" else proposers):
             name = f"{task}_{split}_{_slug(policy)}_{'place' if task == 'place' else _slug(proposer)}"
             out.append((task, split, policy, proposer, name))

@@ -110,13 +110,14 @@ def table4_cell(summary: Mapping[str, Any] | None, with_ci: bool = False) -> str
 
 
 def table4_columns(summaries: list[Mapping[str, Any]]) -> tuple[str, ...]:
-    """The columns: task, policy, proposer, seen, unseen, and val when a val result is among ``summaries``."""
-    extra = ("val",) if any(s.get("split") == "val" for s in summaries) else ()
+    """The columns: task, policy, proposer, seen, unseen, and val / val-novel when such a result is among
+    ``summaries``."""
+    extra = tuple(sp for sp in ("val", "val-novel") if any(s.get("split") == sp for s in summaries))
     return (*TABLE4_COLUMNS, *extra)
 
 
 def table4_rows(summaries: list[Mapping[str, Any]], with_ci: bool = False) -> list[list[str]]:
-    """Rows [task, policy, proposer, seen cell, unseen cell (, val cell)] of the A² Table-4 layout, in
+    """Rows [task, policy, proposer, seen cell, unseen cell (, val, val-novel cells)] of the A² Table-4 layout, in
     table order (columns: :func:`table4_columns`).
 
     Raises:

@@ -24,9 +24,9 @@ before a vowel ("grasp an orange object"); ``Instruction.template`` / ``keyword`
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -177,7 +177,7 @@ class PlaceInstruction:
         template: key of :data:`PLACE_TEMPLATES`.
         relation: the relation word (``"in"``, ``"next to"`` ...).
         region: ``"in"`` or ``"out"`` (see :mod:`graspenvs.relations`).
-        reference_label: the reference object's label.
+        reference_label: the reference object's label (val-novel: its novel name).
         reference_indices: indices (into the candidate objects given) of **every** object with that label.
     """
 
@@ -196,7 +196,8 @@ def make_place_instruction(rng: np.random.Generator, scene_objects: Sequence[_De
 
     Args:
         scene_objects: candidate reference objects; indices in the result refer to this sequence.
-        split: ``"seen"`` or ``"unseen"`` relation vocabulary.
+        split: the relation vocabulary (``"seen"``, ``"unseen"``, ``"val"``; ``"val-novel"`` also names
+            the reference in the validation vocabulary, :mod:`graspenvs.novel_words`).
         in_region_ok: per object, whether something can rest on/in it (a ball cannot carry anything);
             in-region relations only pick such objects. Default: all can.
 
@@ -215,11 +216,20 @@ def make_place_instruction(rng: np.random.Generator, scene_objects: Sequence[_De
     relation = words[int(rng.integers(len(words)))]
     pool = [i for i in range(len(scene_objects)) if ok[i] or region == OUT_REGION]
     ref = pool[int(rng.integers(len(pool)))]
-    label = scene_objects[ref].label
+    name = reference_name(split)
+    label = name(scene_objects[ref])
     template = list(PLACE_TEMPLATES)[int(rng.integers(len(PLACE_TEMPLATES)))]
     text = PLACE_TEMPLATES[template].format(relation=relation, reference=label)
-    refs = tuple(i for i, o in enumerate(scene_objects) if o.label == label)
+    refs = tuple(i for i, o in enumerate(scene_objects) if name(o) == label)
     return PlaceInstruction(text, template, relation, region, label, refs)
+
+
+def reference_name(split: str) -> Callable[[Any], str]:
+    """How a place clause of ``split`` names its reference: the object's label, or in the validation
+    vocabulary (``"val-novel"``) :func:`graspenvs.novel_words.novel_name`."""
+    from graspenvs.novel_words import NOVEL_SPLIT, novel_name
+
+    return novel_name if split == NOVEL_SPLIT else (lambda o: o.label)
 
 
 PICKPLACE_JOINER = " and "  # pick-n-place instruction = pick instruction + joiner + place instruction

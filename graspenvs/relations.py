@@ -3,12 +3,12 @@
 A² judges a place decision on a height map without executing it; we execute the place and judge
 where the object came to rest. Vocabulary (A², see docs/protocol.md), by split:
 
-=========  ======================  ==========================================
-region     seen                    unseen
-=========  ======================  ==========================================
-in         on, in, to              upside, on top of
-out        near, around, next to   beside, close to, surrounding to
-=========  ======================  ==========================================
+=========  ======================  ================================  ==========================
+region     seen (and val)          unseen                            val-novel (neither split)
+=========  ======================  ================================  ==========================
+in         on, in, to              upside, on top of                 onto, atop
+out        near, around, next to   beside, close to, surrounding to  alongside, by, adjacent to
+=========  ======================  ================================  ==========================
 
 * **in-region** holds when the placed object's centre (xy) lies over the reference's footprint,
   the object touches the reference and rests on it (not on the table).
@@ -35,6 +35,9 @@ RELATIONS: dict[str, dict[str, str]] = {
                "beside": OUT_REGION, "close to": OUT_REGION, "surrounding to": OUT_REGION},
 }
 RELATIONS["val"] = dict(RELATIONS["seen"])  # validation scenes use seen words only (docs/protocol.md)
+# The validation vocabulary (the val scenes reworded in words of neither split, graspenvs.novel_words)
+RELATIONS["val-novel"] = {"onto": IN_REGION, "atop": IN_REGION,
+                          "alongside": OUT_REGION, "by": OUT_REGION, "adjacent to": OUT_REGION}
 
 # The centre may overhang the reference's footprint by this much (m) and still count as "over" it:
 # hulls come from collision vertices, and a resting object's centre shifts by ~1 cm when it settles.
@@ -59,7 +62,7 @@ def relation_region(relation: str, split: str | None = None) -> str:
     """
     if split is not None and split not in RELATIONS:
         raise ValueError(f"unknown split {split!r}; expected one of {sorted(RELATIONS)}")
-    vocab = RELATIONS[split] if split is not None else {**RELATIONS["seen"], **RELATIONS["unseen"]}
+    vocab = RELATIONS[split] if split is not None else {w: r for words in RELATIONS.values() for w, r in words.items()}
     if relation not in vocab:
         raise ValueError(f"unknown relation {relation!r}"
                          f"{f' for split {split!r}' if split else ''}; expected one of {sorted(vocab)}")

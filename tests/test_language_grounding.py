@@ -18,6 +18,7 @@ from grasp_models.language.grounding import (
     without_colour_words,
 )
 from graspenvs.language import PICK_TEMPLATES, PLACE_TEMPLATES, make_pick_instruction, make_place_instruction
+from graspenvs.novel_words import NOVEL_COLOURS, NOVEL_NOUNS
 from graspenvs.objects import load_catalogue
 from graspenvs.relations import RELATIONS, relation_region
 
@@ -39,17 +40,21 @@ def _vocabulary(split: str) -> set[str]:
 
 
 UNSEEN_ONLY = _vocabulary("unseen") - _vocabulary("seen")
+# the validation vocabulary (graspenvs.novel_words): held out from training like the unseen words
+NOVEL_ONLY = _words([*NOVEL_COLOURS.values(), *NOVEL_NOUNS.values(), *RELATIONS["val-novel"]]) - _vocabulary("seen")
+HELD_OUT = UNSEEN_ONLY | NOVEL_ONLY
 
 
 def test_unseen_only_vocabulary_is_what_the_split_is_about():
     # the words the unseen split tests: colours, shapes, functions, relations no training sentence has
     assert {"teal", "magenta", "cyan", "gold", "hexagonal", "decorate", "beside", "upside"} <= UNSEEN_ONLY
     assert not {"red", "block", "toy", "next", "to", "the"} & UNSEEN_ONLY
+    assert {"sapphire", "tankard", "onto", "adjacent"} <= NOVEL_ONLY and not {"to", "the"} & NOVEL_ONLY
 
 
-def test_no_unseen_word_in_training_sentences_or_rules():
+def test_no_unseen_or_validation_word_in_training_sentences_or_rules():
     # 1. every sentence the projection mixes (it is the training vocabulary of the network)
-    assert not _words(seen_projection().sentences) & UNSEEN_ONLY
+    assert not _words(seen_projection().sentences) & HELD_OUT
     # 2. what the behaviour-cloning data generator samples: seen objects, seen relations
     seen = [o for o in load_catalogue() if o.split == "seen"]
     rng = np.random.default_rng(0)
@@ -58,13 +63,13 @@ def test_no_unseen_word_in_training_sentences_or_rules():
         scene = [seen[i] for i in rng.choice(len(seen), size=8, replace=False)]
         texts.append(make_pick_instruction(rng, scene).text)
         texts.append(make_place_instruction(rng, scene, "seen").text)
-    assert not _words(texts) & UNSEEN_ONLY
+    assert not _words(texts) & HELD_OUT
     source = (ROOT / "policies/alignment/data.py").read_text()
-    assert 'split="seen"' in source and '"unseen"' not in source
+    assert 'split="seen"' in source and '"unseen"' not in source and '"val-novel"' not in source
     # 3. hand-written rules: string constants in the grounding and policy code (docstrings excluded)
     # the shape classifier: fitted on seen-split objects only, to seen categories only
     source = (ROOT / "grasp_models/language/fit_shape_classifier.py").read_text()
-    assert 'split="seen"' in source and '"unseen"' not in source
+    assert 'split="seen"' in source and '"unseen"' not in source and '"val-novel"' not in source
     from grasp_models.language.shape_classifier import shipped_classifier
 
     assert set(shipped_classifier().categories) <= {o.category for o in seen}
@@ -77,7 +82,7 @@ def test_no_unseen_word_in_training_sentences_or_rules():
                       and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
         constants = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
                      and id(n) not in docstrings]
-        assert not _words(constants) & UNSEEN_ONLY, rel
+        assert not _words(constants) & HELD_OUT, rel
 
 
 def test_colour_words_come_from_the_xkcd_table():

@@ -20,21 +20,28 @@ CASES_DIR = Path(__file__).resolve().parent
 # The splits with case files: seen and unseen are A²'s benchmark splits, for reporting only; val is
 # where defaults are chosen and tuned (seen objects and words plus stand-ins for novel objects no
 # model trained on, graspenvs.objects.validation; docs/protocol.md, "Splits").
-SPLITS = ("seen", "unseen", "val")
+# val-novel: the val place and pick-n-place scenes with their place clauses in words of neither
+# split (graspenvs.novel_words), where a change's effect on new words is measured before the unseen
+# split reports it.
+SPLITS = ("seen", "unseen", "val", "val-novel")
 REPORT_SPLITS = ("seen", "unseen")
 TUNING_SPLIT = "val"
+NOVEL_SPLIT = "val-novel"
 # A² sizes: pick 10 seen / 5 unseen cases (15 objects; unseen 10), place 20 / 10 (8 objects + the
 # held one), pick-n-place 8 / 4 (15 in the grasp zone + 8 in the place zone; unseen 10 + 8, since the
 # unseen split has 18 objects). Val: as seen, with 10 pick-n-place cases.
 CASE_COUNTS = {("pick", "seen"): 10, ("pick", "unseen"): 5, ("pick", "val"): 10,
                ("place", "seen"): 20, ("place", "unseen"): 10, ("place", "val"): 20,
-               ("pickplace", "seen"): 8, ("pickplace", "unseen"): 4, ("pickplace", "val"): 10}
+               ("pickplace", "seen"): 8, ("pickplace", "unseen"): 4, ("pickplace", "val"): 10,
+               ("place", NOVEL_SPLIT): 20, ("pickplace", NOVEL_SPLIT): 10}
 OBJECTS_PER_SCENE = {("pick", "seen"): 15, ("pick", "unseen"): 10, ("pick", "val"): 15,
                      ("place", "seen"): 8, ("place", "unseen"): 8, ("place", "val"): 8,
-                     ("pickplace", "seen"): 15, ("pickplace", "unseen"): 10, ("pickplace", "val"): 15}
+                     ("pickplace", "seen"): 15, ("pickplace", "unseen"): 10, ("pickplace", "val"): 15,
+                     ("place", NOVEL_SPLIT): 8, ("pickplace", NOVEL_SPLIT): 15}
 CASE_SEED_BASE = {("pick", "seen"): 100_000, ("pick", "unseen"): 200_000, ("place", "seen"): 300_000,
                   ("place", "unseen"): 400_000, ("pickplace", "seen"): 500_000, ("pickplace", "unseen"): 600_000,
-                  ("pick", "val"): 700_000, ("place", "val"): 800_000, ("pickplace", "val"): 900_000}
+                  ("pick", "val"): 700_000, ("place", "val"): 800_000, ("pickplace", "val"): 900_000,
+                  ("place", NOVEL_SPLIT): 800_000, ("pickplace", NOVEL_SPLIT): 900_000}  # val's scenes
 # object sets benchmark cases can be made of ("randomised" is training data, never a benchmark)
 CASE_OBJECT_SETS = ("procedural", "ycb")
 ENV_IDS = {"pick": "graspenvs/ClutterPick-v0", "place": "graspenvs/ClutterPlace-v0",
@@ -68,11 +75,19 @@ def load_cases(task: str, split: str, folder: str | os.PathLike[str] | None = No
 
 
 def make_cases(task: str, split: str, object_set: str = "procedural") -> list[ClutterScene]:
-    """Generate the cases by dropping fresh piles from fixed seeds (deterministic)."""
+    """Generate the cases by dropping fresh piles from fixed seeds (deterministic); val-novel's are the
+    shipped val cases reworded (:func:`graspenvs.novel_words.novel_place_case`, no simulation)."""
     import gymnasium as gym
     from tqdm import tqdm
 
     import graspenvs  # noqa: F401
+
+    if split == NOVEL_SPLIT:
+        from graspenvs.novel_words import novel_place_case
+        from graspenvs.objects import load_catalogue
+
+        catalogue = load_catalogue(object_set)
+        return [novel_place_case(c, catalogue) for c in load_cases(task, TUNING_SPLIT)]
 
     env = gym.make(ENV_IDS[task], split=split, num_objects=OBJECTS_PER_SCENE[(task, split)], object_set=object_set)
     cases = []

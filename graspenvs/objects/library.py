@@ -38,7 +38,8 @@ OBJECT_SETS = ("procedural", "ycb", "randomised")
 SPLITS = ("seen", "unseen", "val")
 # Which objects' ``split`` a scene of each split draws from: validation scenes mix the seen objects
 # with the val stand-ins (graspenvs.objects.validation); never an unseen object.
-SPLIT_OBJECTS = {"seen": ("seen",), "unseen": ("unseen",), "val": ("seen", "val")}
+SPLIT_OBJECTS = {"seen": ("seen",), "unseen": ("unseen",), "val": ("seen", "val"),
+                 "val-novel": ("seen", "val")}  # the val scenes in new words (graspenvs.novel_words)
 # bump when shapes.py changes the meshes it makes for an unchanged geometry dict
 GENERATOR_VERSION = "1"
 YCB_DOWNLOAD_HINT = "python -m mani_skill.utils.download_asset ycb"
@@ -138,8 +139,8 @@ class Catalogue:
         objects and the val stand-ins), or every object for ``"all"``; ValueError otherwise."""
         if name == "all":
             return self.objects
-        if name not in SPLITS:
-            raise ValueError(f"unknown split {name!r}; valid splits: {', '.join(map(repr, SPLITS))}, 'all'")
+        if name not in SPLIT_OBJECTS:
+            raise ValueError(f"unknown split {name!r}; valid splits: {', '.join(map(repr, SPLIT_OBJECTS))}, 'all'")
         return tuple(o for o in self.objects if o.split in SPLIT_OBJECTS[name])
 
     def get(self, obj_id: str) -> ObjectSpec:
@@ -437,8 +438,8 @@ def catalogue_table(catalogue: Catalogue | Iterable[ObjectSpec], split: str | No
     else:
         objs = tuple(catalogue)
         if split is not None:
-            if split not in SPLITS:
-                raise ValueError(f"unknown split {split!r}; valid splits: {', '.join(map(repr, SPLITS))}")
+            if split not in SPLIT_OBJECTS:
+                raise ValueError(f"unknown split {split!r}; valid splits: {', '.join(map(repr, SPLIT_OBJECTS))}")
             objs = tuple(o for o in objs if o.split in SPLIT_OBJECTS[split])
     rows = [_COLUMNS] + [_row(o) for o in objs]
     widths = [max(len(r[i]) for r in rows) for i in range(len(_COLUMNS))]

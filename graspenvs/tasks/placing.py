@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from graspenvs.grasp_primitive import GraspAction, execute_grasp
 from graspenvs.grasp_set import JAW_FLIP, frame_from_axes
 from graspenvs.held_object import HELD_POSE_SOURCES, HeldPose, estimate_held_pose, privileged_held_pose
-from graspenvs.language import make_place_instruction
+from graspenvs.language import make_place_instruction, reference_name
 from graspenvs.place_primitive import PlaceOutcome, execute_place, parse_place_action
 from graspenvs.relations import RelationVerdict, judge_relation, relation_region
 from graspenvs.scene import ClutterScene
@@ -108,7 +108,7 @@ class PlacingMixin:
         self.relation = scene.relation
         self.relation_region_name = relation_region(scene.relation)
         self.reference_indices = sorted(scene.reference_indices)
-        self.reference_label = self.specs[self.reference_indices[0]].label
+        self.reference_label = reference_name(scene.split)(self.specs[self.reference_indices[0]])
         self.place_instruction_text = place_text
 
     def _sample_place_task(self, candidates: list[int], carried: list[int] | None = None) -> None:
