@@ -122,11 +122,11 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", default="oracle",
                    help=f"one of {', '.join(policy_names())}, or a plug-in 'package.module:factory' / entry point "
                         "of group graspenvs.policies; a2 = the A²-style learned alignment policy "
-                        "(policies/checkpoints/alignment_v1.pt); ppo = the same network trained by PPO (needs "
-                        "--checkpoint RUN/policy.pt)")
+                        "(policies/checkpoints/alignment_v1.pt; place decisions: mixed with alignment_place_v2.pt); ppo = the same "
+                        "network trained by PPO (needs --checkpoint RUN/policy.pt)")
     p.add_argument("--checkpoint", default=None,
-                   help="a2 / ppo / plug-in policies only: another alignment-network checkpoint (e.g. a PPO run's "
-                        "policy.pt), or the file a plug-in policy's factory gets as checkpoint= (default: the "
+                   help="a2 / ppo / plug-in policies only: another alignment-network checkpoint for both phases (e.g. a "
+                        "PPO run's policy.pt), or the file a plug-in policy's factory gets as checkpoint= (default: the "
                         "shipped one; ppo needs one)")
     p.add_argument("--proposer", default=DEFAULT_PROPOSER,
                    help=f"grasp proposer: one of {', '.join(proposer_names())} "

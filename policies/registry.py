@@ -5,7 +5,7 @@
 | ``random`` | uniform over the proposals (seeded) | uniform over the place candidates |
 | ``top_score`` | highest proposer score, skipping grasps that failed | highest candidate score |
 | ``oracle`` (privileged) | best-scored grasp on an acceptable target (none: on the object nearest a target, to clear the way; after two failed grasps of one target, the other targets first) | best candidate of the relation's kind on a reference |
-| ``a2`` | the A²-style alignment network, behaviour-cloned (``policies/checkpoints/alignment_v1.pt``) | the same network |
+| ``a2`` | the A²-style alignment network, behaviour-cloned (``policies/checkpoints/alignment_v1.pt``) | the mean log-probability of that network and of the same network trained also on pick-n-place place phases with real grasps (``alignment_place_v2.pt``) |
 | ``ppo`` | the same network trained by PPO on the ``Discrete(K)`` wrapper (a run's ``policy.pt``, passed as ``checkpoint``: none ships, since no PPO run here beats the behaviour-cloned ``a2``) | the same network |
 
 Any other policy plugs in by import path (``"my_pkg.module:factory"``) or by an entry point of the
@@ -47,8 +47,9 @@ def make_policy(name: str, seed: int | None = None, checkpoint: str | None = Non
     """Build a policy by name (see the module table) for every task: a :class:`policies.place.PhasePolicy`
     whose grasp half acts in grasp phases and place half in place phases.
 
-    ``checkpoint`` (learned policies only): ``a2``: an alignment-network checkpoint other than the
-    shipped ``alignment_v1.pt``; ``ppo`` (required): a PPO run's ``policy.pt`` (``eval.train_rl``).
+    ``checkpoint`` (learned policies only): ``a2``: an alignment-network checkpoint for both phases
+    instead of the shipped pair (``alignment_v1.pt``, mixed with ``alignment_place_v2.pt`` for place
+    decisions); ``ppo`` (required): a PPO run's ``policy.pt`` (``eval.train_rl``).
     """
     factory = resolve_policy(name)
     if factory is not None:
@@ -61,9 +62,11 @@ def make_policy(name: str, seed: int | None = None, checkpoint: str | None = Non
         raise ValueError("policy 'ppo' needs a checkpoint: train one with `python -m eval.train_rl` and pass "
                          "its RUN/policy.pt (graspenvs-eval --policy ppo --checkpoint RUN/policy.pt)")
     if name in LEARNED_POLICIES:
+        from policies.alignment.checkpoint import PLACE_CHECKPOINT
         from policies.alignment.policy import AlignmentPolicy
 
-        learned = AlignmentPolicy(checkpoint, seed=seed, name=name)
+        learned = AlignmentPolicy(checkpoint, seed=seed, name=name,
+                                  place_checkpoint=PLACE_CHECKPOINT if checkpoint is None else None)
         return PhasePolicy(learned, learned)
     if checkpoint is not None:
         raise ValueError(f"policy {name!r} takes no checkpoint (only {list(LEARNED_POLICIES)} do)")

@@ -10,7 +10,12 @@ import torch
 from grasp_models.registry import make_place_proposer, make_proposer
 from graspenvs.proposals import propose_for_phase
 from policies import make_policy
-from policies.alignment.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint, save_checkpoint
+from policies.alignment.checkpoint import (
+    DEFAULT_CHECKPOINT,
+    PLACE_CHECKPOINT,
+    load_checkpoint,
+    save_checkpoint,
+)
 from policies.alignment.data import generate_scene
 from policies.alignment.model import AlignmentNet, quat_wxyz_to_axes
 from policies.alignment.policy import AlignmentPolicy
@@ -121,8 +126,33 @@ def test_shipped_policy_acts_without_privileged_information():
             policy.reset(seed=7)
             picks.append(policy.act(obs, proposals, public))
         assert picks[0] == picks[1] and 0 <= picks[0] < len(proposals)
+        # place decisions mix the two networks' log-probabilities; grasp decisions are the first's alone
+        alone, second, mixed = AlignmentPolicy(), AlignmentPolicy(PLACE_CHECKPOINT), make_policy("a2").place
+
+        def logits(p, phase):
+            p.reset(seed=3)  # the same point sample for every call
+            return p.logits(obs, proposals, phase)
+
+        a, b = logits(alone, "place"), logits(second, "place")
+        mix = 0.5 * (torch.log_softmax(torch.from_numpy(a), 0) + torch.log_softmax(torch.from_numpy(b), 0)).numpy()
+        assert np.allclose(logits(mixed, "place"), mix) and not np.allclose(a, b)
+        assert np.array_equal(logits(mixed, "grasp"), logits(alone, "grasp"))
     finally:
         env.close()
+
+
+def _same_weights(a: torch.nn.Module, b: torch.nn.Module) -> bool:
+    return all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True))
+
+
+def test_a2_mixes_its_place_network_in_and_a_given_checkpoint_serves_both_phases():
+    shipped, place = load_checkpoint(DEFAULT_CHECKPOINT)[0], load_checkpoint(PLACE_CHECKPOINT)[0]
+    assert not _same_weights(shipped, place) and PLACE_CHECKPOINT.stat().st_size < 5e6
+    policy = make_policy("a2")
+    assert policy.place is policy.grasp and policy.place.name == "a2"  # one point sample for both phases
+    assert _same_weights(policy.grasp.net, shipped) and _same_weights(policy.place.place_net, place)
+    own = make_policy("a2", checkpoint=str(PLACE_CHECKPOINT))
+    assert own.place.place_net is None and _same_weights(own.grasp.net, place)
 
 
 def test_bad_checkpoints_give_clear_errors(tmp_path):

@@ -90,10 +90,11 @@ from grasp_models.evaluator.checkpoint import load_evaluator
 from grasp_models.language.shape_classifier import CHECKPOINT as SHAPE_CLASSIFIER, ShapeClassifier, shipped_classifier
 from grasp_models.liegrasp.checkpoint import load_liegrasp
 from grasp_models.registry import PROPOSER_NAMES, make_proposer
-from policies.alignment.checkpoint import DEFAULT_CHECKPOINT as ALIGNMENT, load_checkpoint as load_alignment
+from policies.alignment.checkpoint import DEFAULT_CHECKPOINT as ALIGNMENT, PLACE_CHECKPOINT as ALIGNMENT_PLACE, load_checkpoint as load_alignment
 from policies.registry import make_policy
 
-for default in (CASES_DIR, CATALOGUE_FILE, YCB_ATTRIBUTES_FILE, DEFAULT_CHECKPOINT, CONFIG_PATH, SHAPE_CLASSIFIER, ALIGNMENT):
+for default in (CASES_DIR, CATALOGUE_FILE, YCB_ATTRIBUTES_FILE, DEFAULT_CHECKPOINT, CONFIG_PATH, SHAPE_CLASSIFIER, ALIGNMENT,
+                ALIGNMENT_PLACE):
     assert Path(default).resolve().is_relative_to(target), default
 
 
@@ -121,7 +122,7 @@ def load(rel):
         return load_evaluator(path)
     if name.startswith("liegrasp"):
         return load_liegrasp(path)
-    if path == ALIGNMENT:
+    if path in (ALIGNMENT, ALIGNMENT_PLACE):
         return load_alignment(path)
     raise SystemExit(f"no loader for the shipped file {rel}: add one to tests/test_wheel.py")
 

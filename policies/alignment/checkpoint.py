@@ -13,6 +13,10 @@ FORMAT = "graspenvs-alignment-policy"
 VERSION = 1
 WHAT = "policy checkpoint of the A²-style alignment network"
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "alignment_v1.pt"
+# Mixed into ``a2``'s place decisions (mean log-probability with DEFAULT_CHECKPOINT): the same network
+# trained from scratch on the original data plus behaviour-cloning data from pick-n-place episodes with
+# real grasps (docs/models.md, "Place decisions of two networks").
+PLACE_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("alignment_place_v2.pt")
 REGENERATE_HINT = ("regenerate it with `python -m policies.alignment.data --task pick` and `--task place`, then "
                    "`python -m policies.alignment.train --out <checkpoint>`, or restore the shipped file with "
                    "`git checkout policies/checkpoints/alignment_v1.pt`")

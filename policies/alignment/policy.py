@@ -64,17 +64,29 @@ class AlignmentPolicy:
             object whose shape fits its name (:func:`ground_clause`): ``"all"`` (default) for every
             coloured reference, ``"unseen"`` for references that are not seen labels, ``"off"``: the
             colour match alone (an ablation).
+        place_checkpoint: a second network for place decisions: a place decision's logits are then the
+            mean of the two networks' log-probabilities (softmax over the candidates) on the same inputs;
+            grasp decisions use ``checkpoint``'s network alone. ``make_policy("a2")`` passes
+            :data:`~policies.alignment.checkpoint.PLACE_CHECKPOINT` (docs/models.md, "Place decisions of
+            two networks").
     """
 
     name = "a2"
     privileged = False
 
     def __init__(self, checkpoint: str | Path | None = None, seed: int | None = None, threads: int | None = 1,
-                 name: str = "a2", shape_grounding: str = DEFAULT_SHAPE_GROUNDING):
+                 name: str = "a2", shape_grounding: str = DEFAULT_SHAPE_GROUNDING,
+                 place_checkpoint: str | Path | None = None):
         check_shape_grounding(shape_grounding)
         self.name = name
         self.shape_grounding = shape_grounding
         self.net, self.config, self.meta = load_checkpoint(checkpoint)
+        self.place_net = None
+        if place_checkpoint is not None:
+            self.place_net, place_config, _ = load_checkpoint(place_checkpoint)
+            if int(place_config["num_points"]) != int(self.config["num_points"]):
+                raise ValueError(f"{place_checkpoint}: samples {place_config['num_points']} points, the grasp "
+                                 f"network {self.config['num_points']}; both phases share one point sample")
         self.num_points = int(self.config["num_points"])
         self.threads = threads
         self.rng = np.random.default_rng(seed)
@@ -102,7 +114,10 @@ class AlignmentPolicy:
              torch.from_numpy(points)[None], torch.from_numpy(point_mask)[None],
              torch.from_numpy(instruction)[None], torch.from_numpy(colour)[None]]
         with compute_threads(self.threads), torch.no_grad():
-            return self.net(*x)[0].double().numpy()
+            logits = self.net(*x)[0].double()
+            if phase == "place" and self.place_net is not None:  # mean log-probability of the two networks
+                logits = 0.5 * (torch.log_softmax(logits, 0) + torch.log_softmax(self.place_net(*x)[0].double(), 0))
+            return logits.numpy()
 
     def act(self, obs: dict[str, Any], proposals: GraspSet, info: dict[str, Any]) -> int:
         phase = info.get("phase", "grasp")

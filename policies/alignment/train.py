@@ -211,9 +211,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ap.add_argument("--num-points", type=int, default=DEFAULT_CONFIG["num_points"])
     ap.add_argument("--init", default=None, help="checkpoint to fine-tune (default: train from random weights)")
+    ap.add_argument("--colour-dropout", type=float, default=COLOUR_WORD_DROPOUT,
+                    help="share of the decisions naming a colour given the clause without its colour word "
+                         f"(default {COLOUR_WORD_DROPOUT})")
     args = ap.parse_args(argv)
+    if not 0.0 <= args.colour_dropout <= 1.0:
+        ap.error(f"--colour-dropout must lie in [0, 1], got {args.colour_dropout}")
     train(args.data, args.out, args.steps, args.batch_size, args.lr, args.seed, threads=args.threads,
-          config={"num_points": args.num_points}, init=args.init)
+          config={"num_points": args.num_points}, init=args.init, colour_dropout=args.colour_dropout)
 
 
 if __name__ == "__main__":
