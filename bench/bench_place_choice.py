@@ -47,7 +47,8 @@ def main() -> None:
     ap.add_argument("--proposer", default="diffusion", help="grasp proposer of the oracle's pick phase")
     ap.add_argument("--variants", nargs="+", default=["all"], help="shape_grounding values to compare")
     ap.add_argument("--checkpoints", nargs="+", default=[None],
-                    help="alignment checkpoints to compare (default: the shipped one)")
+                    help="alignment checkpoints to compare, each alone (default: the shipped a2, "
+                         "whose place decisions mix alignment_v1.pt with alignment_place_v2.pt)")
     args = ap.parse_args()
 
     import gymnasium as gym
@@ -60,6 +61,7 @@ def main() -> None:
     from graspenvs.proposals import propose_for_phase
     from graspenvs.relations import Footprint
     from graspenvs.threads import limit_blas_threads
+    from policies.alignment.checkpoint import PLACE_CHECKPOINT
     from policies.alignment.data import oracle_pick_until_place
     from policies.alignment.policy import AlignmentPolicy
 
@@ -67,7 +69,9 @@ def main() -> None:
     env = gym.make(ENV_IDS[args.task])
     proposer = make_proposer(args.proposer) if args.task == "pickplace" else None
     place_proposer = make_place_proposer()
-    variants = {(v if len(args.checkpoints) == 1 else f"{v} {c or 'shipped'}"): AlignmentPolicy(c, shape_grounding=v)
+    # the shipped one: a2's place decisions (alignment_v1.pt mixed with PLACE_CHECKPOINT); a given file alone
+    variants = {(v if len(args.checkpoints) == 1 else f"{v} {c or 'shipped'}"):
+                AlignmentPolicy(c, shape_grounding=v, place_checkpoint=PLACE_CHECKPOINT if c is None else None)
                 for c in args.checkpoints for v in args.variants}
     right = {v: [] for v in variants}
     aimed = {v: [] for v in variants}

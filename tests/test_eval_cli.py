@@ -115,6 +115,9 @@ def test_matrix_cells_name_each_run_and_place_runs_once_per_policy():
     got = cells(["pick", "place"], ["seen"], ["a2", "random"], ["antipodal", "diffusion"])
     assert [c[-1] for c in got] == ["pick_seen_a2_antipodal", "pick_seen_a2_diffusion", "pick_seen_random_antipodal",
                                     "pick_seen_random_diffusion", "place_seen_a2_place", "place_seen_random_place"]
+    # pick has no val-novel cases (only place clauses are reworded): no cell for it
+    got = cells(["pick", "pickplace"], ["val-novel"], ["a2"], ["diffusion"])
+    assert [c[-1] for c in got] == ["pickplace_val-novel_a2_diffusion"]
 
 
 def test_matrix_command_writes_every_cell_and_the_table(tmp_path):

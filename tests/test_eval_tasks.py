@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from eval.table import table4, table4_cell
+from eval.table import table4, table4_cell, table4_columns, table4_rows
 
 CLI = [sys.executable, "-m", "eval.cli"]
 
@@ -63,5 +63,8 @@ def test_table4_cells():
     assert table4_cell(place) == "90.0%"
     assert table4_cell(pick, with_ci=True) == "90.0% [80.0, 95.0] / 2.50"
     assert table4([pick, place]).row_count == 2
+    novel = {**place, "split": "val-novel", "success_rate": 0.5}
+    assert table4_columns([pick, novel])[3:] == ("seen", "unseen", "val-novel")
+    assert table4_rows([place, novel])[0][3:] == ["", "90.0%", "50.0%"]
     with pytest.raises(ValueError, match="two result dirs"):
         table4([pick, pick])
