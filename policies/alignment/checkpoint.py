@@ -17,9 +17,9 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "alig
 # trained from scratch on the original data plus behaviour-cloning data from pick-n-place episodes with
 # real grasps (docs/models.md, "Place decisions of two networks").
 PLACE_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("alignment_place_v2.pt")
-REGENERATE_HINT = ("regenerate it with `python -m policies.alignment.data --task pick` and `--task place`, then "
-                   "`python -m policies.alignment.train --out <checkpoint>`, or restore the shipped file with "
-                   "`git checkout policies/checkpoints/alignment_v1.pt`")
+REGENERATE_HINT = ("regenerate it with `python -m policies.alignment.data --task pick` and `--task place` (the "
+                   "place network also `--task pickplace`; docs/models.md), then `python -m policies.alignment.train "
+                   "--out <checkpoint>`, or restore the shipped files with `git checkout policies/checkpoints/`")
 
 
 def save_checkpoint(path: str | Path, net: AlignmentNet, config: dict[str, Any], meta: dict[str, Any] | None = None) -> str:
