@@ -12,8 +12,10 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
+from graspenvs.novel_words import NOVEL_SPLIT
 from graspenvs.scene import ClutterScene
 
 CASES_DIR = Path(__file__).resolve().parent
@@ -26,7 +28,6 @@ CASES_DIR = Path(__file__).resolve().parent
 SPLITS = ("seen", "unseen", "val", "val-novel")
 REPORT_SPLITS = ("seen", "unseen")
 TUNING_SPLIT = "val"
-NOVEL_SPLIT = "val-novel"
 # A² sizes: pick 10 seen / 5 unseen cases (15 objects; unseen 10), place 20 / 10 (8 objects + the
 # held one), pick-n-place 8 / 4 (15 in the grasp zone + 8 in the place zone; unseen 10 + 8, since the
 # unseen split has 18 objects). Val: as seen, with 10 pick-n-place cases.
@@ -76,14 +77,13 @@ def load_cases(task: str, split: str, folder: str | os.PathLike[str] | None = No
 
 def make_cases(task: str, split: str, object_set: str = "procedural") -> list[ClutterScene]:
     """Generate the cases by dropping fresh piles from fixed seeds (deterministic); val-novel's are the
-    shipped val cases reworded (:func:`graspenvs.novel_words.novel_place_case`, no simulation)."""
+    shipped val cases reworded (:func:`novel_place_case`, no simulation)."""
     import gymnasium as gym
     from tqdm import tqdm
 
     import graspenvs  # noqa: F401
 
     if split == NOVEL_SPLIT:
-        from graspenvs.novel_words import novel_place_case
         from graspenvs.objects import load_catalogue
 
         catalogue = load_catalogue(object_set)
@@ -96,6 +96,46 @@ def make_cases(task: str, split: str, object_set: str = "procedural") -> list[Cl
         cases.append(env.unwrapped.current_scene(case_id=f"{task}_{split}_{i:02d}"))
     env.close()
     return cases
+
+
+def novel_place_case(case: ClutterScene, catalogue) -> ClutterScene:
+    """The val case ``case`` (a :class:`~graspenvs.scene.ClutterScene` with a place clause) in the
+    validation vocabulary: the same scene, objects, targets and relation region; the relation word
+    drawn from val-novel's words of that region (rng seeded by the case's seed), the reference named by
+    :func:`graspenvs.novel_words.novel_name`, and the reference indices re-derived as every candidate object of that name.
+
+    Candidates are the objects the val case chose its reference among: the place zone's (pick-n-place:
+    the objects after the ``grasp_zone_objects`` of the grasp zone) or every object but the held one
+    (place task).
+    """
+    import numpy as np
+
+    from graspenvs.language import PICKPLACE_JOINER, PLACE_TEMPLATES, join_pickplace_instruction
+    from graspenvs.novel_words import novel_name
+    from graspenvs.relations import RELATIONS, relation_region
+
+    if case.relation is None or not case.reference_indices:
+        raise ValueError(f"case {case.case_id!r} has no place clause to reword")
+    region = relation_region(case.relation)
+    words = sorted(w for w, r in RELATIONS[NOVEL_SPLIT].items() if r == region)
+    relation = words[int(np.random.default_rng(case.seed).integers(len(words)))]
+    objects = [catalogue.get(i) for i in case.object_ids]
+    name = novel_name(objects[case.reference_indices[0]])
+    first = case.meta.get("grasp_zone_objects", 0) if case.held_index is None else 0
+    candidates = [i for i in range(first, len(objects)) if i != case.held_index]
+    refs = [i for i in candidates if novel_name(objects[i]) == name]
+    place = PLACE_TEMPLATES[case.meta["place_template"]].format(relation=relation, reference=name)
+    meta = {**case.meta, "place_instruction": place, "val_relation": case.relation,
+            "val_instruction": case.instruction}
+    if case.held_index is None:  # pick-n-place: "<pick clause> and <place clause>"
+        pick = case.meta["pick_instruction"]
+        if not case.instruction.startswith(pick + PICKPLACE_JOINER):
+            raise ValueError(f"case {case.case_id!r}: instruction does not start with its pick clause")
+        text = join_pickplace_instruction(pick, place)
+    else:
+        text = place
+    return replace(case, instruction=text, relation=relation, reference_indices=refs, split=NOVEL_SPLIT,
+                   case_id=case.case_id.replace("_val_", "_val-novel_"), meta=meta)
 
 
 def add_make_cases_arguments(ap: argparse.ArgumentParser) -> None:

@@ -212,8 +212,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--num-points", type=int, default=DEFAULT_CONFIG["num_points"])
     ap.add_argument("--init", default=None, help="checkpoint to fine-tune (default: train from random weights)")
     ap.add_argument("--colour-dropout", type=float, default=COLOUR_WORD_DROPOUT,
-                    help="share of the decisions naming a colour given the clause without its colour word "
-                         f"(default {COLOUR_WORD_DROPOUT})")
+                    help="how often a decision naming a colour is given the clause without its colour word, "
+                         f"0 to 1 (default {COLOUR_WORD_DROPOUT})")
     args = ap.parse_args(argv)
     if not 0.0 <= args.colour_dropout <= 1.0:
         ap.error(f"--colour-dropout must lie in [0, 1], got {args.colour_dropout}")
