@@ -15,9 +15,10 @@ words no split, training sentence or rule of this repository has —
   nouns), e.g. "blue mug" → "sapphire tankard", "banana" (yellow) → "canary plantain".
 
 Every object whose novel name equals the reference's is a valid reference (the protocol's rule, with
-the novel names). :func:`graspenvs.cases.novel_place_case` rewords a val case. The pick clause of a pick-n-place case keeps its val words. The words are fixed
-here, by hand, before any figure was measured on them; ``tests/test_language_grounding.py`` checks
-that none is a seen or unseen word, none is in a training sentence and none in the policy code.
+the novel names). :func:`graspenvs.cases.novel_place_case` rewords a val case; the pick clause of a
+pick-n-place case keeps its val words. The words are fixed here, by hand, before any figure was
+measured on them; ``tests/test_language_grounding.py`` checks that none is a seen or unseen word,
+none is in a training sentence and none in the policy code.
 """
 
 from __future__ import annotations
