@@ -38,6 +38,10 @@ def run(workers: int, steps: int, n_steps: int) -> tuple[float, dict]:
     from eval.train_rl import build_agent, make_env, make_vec_env, parse_args
 
     args = parse_args(["--n-envs", str(workers), "--n-steps", str(n_steps), "--batch-size", "64", "--n-epochs", "4"])
+    if args.gamma is None:  # revisions before the task's discount moved into parse_args (compare_revisions --base)
+        from eval.train_rl import DEFAULT_GAMMA
+
+        args.gamma = DEFAULT_GAMMA[args.task]
     bucket: dict[str, float] = defaultdict(float)
     if workers == 1:
         env = make_env(args.task, args.split, args.proposer, 15, args.num_proposals, args.num_points, args.seed, 1)
