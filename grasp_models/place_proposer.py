@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 
 from grasp_models.pointcloud import validate_points
 from graspenvs.place_set import KIND_FREE, KIND_IN, KIND_NEAR, PlaceSet
+from graspenvs.proposals import in_region
 from graspenvs.relations import NEAR_MAX_DISTANCE, Footprint
 from graspenvs.table import OBJECT_MIN_Z
 
@@ -78,8 +79,10 @@ class PlaceProposer:
 
         ``held_index`` is the scene index of the object in the hand (its points are ignored and give
         its radius). ``region`` (x_min, y_min, x_max, y_max), m: the zone the task places in (e.g.
-        pick-n-place's place zone); table spots (ring and free) stay inside it as well as inside
-        ``region_low`` … ``region_high``. ``normals`` and ``colors`` are unused (the shared proposer
+        pick-n-place's place zone): candidates are made for the objects whose points' centroid lies in
+        it, and table spots (ring and free) stay inside it as well as inside ``region_low`` …
+        ``region_high``; the points of every object, in the zone or not, decide where a spot is free
+        (a spot at the zone's edge must clear an object just outside it). ``normals`` and ``colors`` are unused (the shared proposer
         signature).
 
         Raises:
@@ -103,6 +106,9 @@ class PlaceProposer:
             r_held = DEFAULT_HELD_RADIUS
         is_obj = (seg >= 0) & (seg != held_index) & (pts[:, 2] > OBJECT_MIN_Z)
         obstacles = pts[is_obj]
+        references = np.unique(seg[is_obj])
+        if region is not None:  # candidates for the zone's objects; obstacles are every object's points
+            references = [j for j in references if in_region(pts[seg == j].mean(axis=0, keepdims=True), region)[0]]
         tree = cKDTree(obstacles[:, :2]) if len(obstacles) else None
         tall = obstacles[obstacles[:, 2] > FREE_MIN_HEIGHT, :2]
         tall_tree = cKDTree(tall) if len(tall) else None
@@ -118,7 +124,7 @@ class PlaceProposer:
 
         r_support = float(np.clip(SUPPORT_RADIUS[0] * r_held, *SUPPORT_RADIUS[1:]))
         out_p, out_s, out_o, out_k = [], [], [], []
-        for j in np.unique(seg[is_obj]):
+        for j in references:
             obj = pts[is_obj & (seg == j)]
             obj_xy = obj[:, :2]
             c = 0.5 * (obj_xy.min(axis=0) + obj_xy.max(axis=0))

@@ -95,6 +95,19 @@ class ArmPlanner:
             return None
         return within_limits(sol[0], self.limits)
 
+    def tcp_poses(self, arm_qs: list[torch.Tensor], q_full: torch.Tensor) -> list[sapien.Pose]:
+        """World TCP poses of the arm joint vectors ``arm_qs`` (each (7,), rad; forward kinematics, the
+        robot does not move), the other joints (fingers) as in the full qpos ``q_full`` (1, 9)."""
+        model, link = self.kinematics.pmodel, self.kinematics.end_link_idx
+        full = q_full[0].cpu().numpy().astype(np.float64).copy()
+        root = self.root_pose.sp
+        out = []
+        for q in arm_qs:
+            full[: q.shape[-1]] = q.reshape(-1).cpu().numpy()
+            model.compute_forward_kinematics(full)
+            out.append(root * model.get_link_pose(link))
+        return out
+
     def solve_path(self, positions: np.ndarray, rotation: np.ndarray, q_seed: torch.Tensor,
                    max_step: float = 0.6) -> list[torch.Tensor] | None:
         """IK for every waypoint, each seeded by the previous; None if any fails or jumps > max_step rad.

@@ -10,7 +10,8 @@ Sequence (the cameras render twice: no more): IK for the whole path first (unrea
 place, nothing moves), aimed by the held object's pose in the hand (``env.held_pose_estimate``, from
 the cameras by default: :mod:`graspenvs.held_object`); if needed, straight up to the carry height; a
 minimum-jerk joint-space carry to ``APPROACH_HEIGHT`` above the release point (no joint faster than
-``CARRY_PEAK_SPEED``), then ``CARRY_HOLD_STEPS`` still, so that a swing the carry started dies down;
+``CARRY_PEAK_SPEED``; through a raised via pose where the joint move would dip the hand), then
+``CARRY_HOLD_STEPS`` still, so that a swing the carry started dies down;
 the held object's pose estimated again from a fresh camera capture and the descent re-aimed by it; a
 straight descent, slowing to ``SLOW_SPACING`` per control step for the last ``SLOW_HEIGHT``, that
 stops as soon as the held object presses on anything but the fingers (``CONTACT_FORCE``) or its
@@ -61,6 +62,9 @@ SLOW_HEIGHT = 0.03         # m above the expected contact where the descent slow
 SLOW_SPACING = 0.004       # ... to this many m per control step (0.08 m/s)
 CARRY_PEAK_SPEED = 1.0     # rad/s: the fastest joint's peak speed during the carry (minimum jerk)
 CARRY_HOLD_STEPS = 6       # control steps still after the carry, before the second estimate
+CARRY_MAX_DIP = 0.02       # m the hand may pass below the lower end of the carry: a joint-space move
+#                            between two poses can swing the hand far below both (10 cm seen), sweeping
+#                            the held object through the objects of the place zone
 OPEN_STEPS = 6             # control steps to open the gripper
 RELEASE_DEPENETRATION = 0.1  # m/s: the held object's depenetration speed cap while the hand opens and
 #                              backs off (sapien_handles.capped_depenetration): a bowl held by its rim,
@@ -255,11 +259,41 @@ def _reaim_descent(env, held: int, place: PlaceAction, R: np.ndarray, descent: l
     return descent if path is None else path
 
 
+def carry_path(env, above_q: torch.Tensor) -> list[torch.Tensor]:
+    """Arm joint targets (one per control step) from the current pose to ``above_q``: a minimum-jerk
+    joint move (no joint faster than ``CARRY_PEAK_SPEED``, at least ``MOVE_STEPS`` steps). Where its hand
+    path dips more than ``CARRY_MAX_DIP`` below the lower of its two ends (forward kinematics), it goes
+    through a via pose instead: the path's middle pose raised to the higher end, each half minimum-jerk;
+    kept when it dips less."""
+    q_full = env.agent.robot.get_qpos().clone()
+    q0 = q_full[0, :7].clone()
+    dt = 1.0 / env.control_freq
+
+    def move(a: torch.Tensor, b: torch.Tensor) -> list[torch.Tensor]:
+        return min_jerk_path(a, b, CARRY_PEAK_SPEED, dt, min_steps=MOVE_STEPS)
+
+    def dip(path: list[torch.Tensor]) -> tuple[float, float]:
+        z = np.array([pose.p[2] for pose in env.planner.tcp_poses([q0, *path], q_full)])
+        return float(min(z[0], z[-1]) - z.min()), float(max(z[0], z[-1]))
+
+    path = move(q0, above_q)
+    depth, top = dip(path)
+    if depth <= CARRY_MAX_DIP:
+        return path
+    middle = path[len(path) // 2]
+    pose = env.planner.tcp_poses([middle], q_full)[0]
+    seed = q_full.clone()
+    seed[0, :7] = middle
+    via = env.planner.ik(np.array([*pose.p[:2], top]), Rotation.from_quat(pose.q[[1, 2, 3, 0]]).as_matrix(), seed)
+    if via is None:
+        return path
+    through = move(q0, via) + move(via, above_q)
+    return through if dip(through)[0] < depth else path
+
+
 def _carry(env, above_q: torch.Tensor, gripper: float) -> None:
-    """The carry: a minimum-jerk joint move to ``above_q`` (no joint faster than ``CARRY_PEAK_SPEED``,
-    at least ``MOVE_STEPS`` control steps), then ``CARRY_HOLD_STEPS`` still."""
-    q0 = env.agent.robot.get_qpos()[0, :7].clone()
-    for q in min_jerk_path(q0, above_q, CARRY_PEAK_SPEED, 1.0 / env.control_freq, min_steps=MOVE_STEPS):
+    """The carry: :func:`carry_path` to ``above_q``, then ``CARRY_HOLD_STEPS`` still."""
+    for q in carry_path(env, above_q):
         env.control_step(q, gripper)
     for _ in range(CARRY_HOLD_STEPS):
         env.control_step(above_q, gripper)

@@ -5,8 +5,9 @@ One place for what the rollout loop (:mod:`eval.rollout`), the ``Discrete(K)`` w
 
 * :func:`propose_for_phase` — grasp proposals in a grasp phase (only from points inside
   ``info["grasp_region"]`` when the task states one), place candidates in a place phase (only for
-  the objects of ``info["place_region"]`` when the task states one), and only those whose position
-  the env's action space accepts.
+  the objects of ``info["place_region"]`` when the task states one: the place proposer gets the
+  whole cloud and the region, since objects just outside the zone still block spots at its edge),
+  and only those whose position the env's action space accepts.
 * :func:`phase_region` — the zone the task states for its next step (None: the whole table).
 * :func:`proposal_features` — a proposal set as a (K, :data:`PROPOSAL_DIM`) float32 array.
 * :func:`sample_scene_points` — a fixed number of valid cloud points with colours.
@@ -78,16 +79,6 @@ def phase_region(info: dict[str, Any]) -> list[float] | None:
     return info.get("place_region" if info.get("phase", "grasp") == "place" else "grasp_region")
 
 
-def _objects_in_region(points: np.ndarray, segmentation: np.ndarray, region) -> np.ndarray:
-    """Mask of the points of every object whose points' centroid lies in ``region``."""
-    keep = np.zeros(len(points), dtype=bool)
-    for j in np.unique(segmentation[segmentation >= 0]):
-        on = segmentation == j
-        if in_region(points[on].mean(axis=0, keepdims=True), region)[0]:
-            keep |= on
-    return keep
-
-
 def propose_for_phase(obs: dict[str, Any], info: dict[str, Any], grasp_proposer, place_proposer,
                       rng: np.random.Generator, action_space: gym.spaces.Box,
                       counts: dict[str, int] | None = None) -> GraspSet:
@@ -107,12 +98,8 @@ def propose_for_phase(obs: dict[str, Any], info: dict[str, Any], grasp_proposer,
                              "(grasp_models.registry.make_place_proposer())")
         active, extra["held_index"] = place_proposer, int(info["held_index"])
         region = info.get("place_region")
-        if region is not None:
+        if region is not None:  # the proposer makes candidates for the zone's objects (whole cloud: obstacles)
             extra["region"] = region
-        if region is not None and "segmentation" in obs:  # whole objects of the place zone, and the held one
-            seg = obs["segmentation"]
-            valid &= _objects_in_region(obs["points"], seg, region) | (seg == extra["held_index"]) | \
-                ((seg < 0) & in_region(obs["points"], region))
     else:
         active = grasp_proposer
         if getattr(active, "uses_instruction", False):

@@ -131,6 +131,33 @@ def test_a_stated_place_zone_keeps_candidates_and_the_policy_points_on_its_objec
     assert mask.sum() > 0 and np.all(points[mask > 0, 1] >= 0.05)
 
 
+def test_spots_at_the_place_zone_edge_clear_objects_just_outside_it():
+    from graspenvs.grasp_primitive import pose_action_space
+    from graspenvs.proposals import propose_for_phase
+
+    # the reference (1, a 6 cm can) stands 4 cm inside the zone's edge (y = 0.05); a box (0) lies just
+    # outside it: its top reaches y = 0.03, so a held disc centred on the zone's edge would sit on it
+    table = np.c_[np.random.default_rng(1).uniform(-0.3, 0.15, (3000, 2)), np.zeros(3000)]
+    box = _box_cloud(-0.10, 0.0, 0.20, 0.06, 0.05)
+    can = _box_cloud(-0.10, 0.12, 0.06, 0.06, 0.12, seed=2)
+    held = _box_cloud(-0.30, -0.20, 0.045, 0.045, 0.30, n=50, seed=3)
+    pts = np.r_[table, box, can, held]
+    seg = np.r_[np.full(len(table), -1), np.zeros(len(box)), np.ones(len(can)), np.full(len(held), 2)].astype(int)
+    obs = {"points": pts.astype(np.float32), "segmentation": seg, "valid": np.ones(len(pts), np.int8),
+           "rgb": np.zeros((len(pts), 3), np.uint8)}
+    info = {"phase": "place", "held_index": 2, "place_region": [-0.40, 0.05, 0.25, 0.45]}
+    r_held = float(np.max(np.linalg.norm(held[:, :2] - held[:, :2].mean(axis=0), axis=1)))
+    near_box = 0
+    for seed in range(5):
+        ps = propose_for_phase(obs, info, None, PlaceProposer(), np.random.default_rng(seed), pose_action_space())
+        assert set(ps.object_ids) <= {1, -1} and KIND_NEAR in ps.kinds[ps.object_ids == 1]  # the zone's object only
+        table_spots = (ps.kinds == KIND_FREE) | ((ps.kinds == KIND_NEAR) & (ps.scores > 0.5))  # strictly free ones
+        gap = np.linalg.norm(ps.positions[table_spots, None, :2] - box[None, :, :2], axis=-1).min(axis=1)
+        assert np.all(gap > r_held), (seed, gap.min())  # the held object's footprint clears the box
+        near_box += int(np.sum(gap < NEAR_MAX_CENTRE))
+    assert near_box > 0  # spots beside the box were still offered, where they clear it
+
+
 def test_in_candidates_lie_where_the_reference_carries_the_held_object():
     from grasp_models.place_proposer import supported
 

@@ -129,3 +129,29 @@ def test_ik_solutions_are_brought_inside_the_joint_limits_or_refused(small_env):
     for yaw in np.radians([0, 90, 180, 195, 210, 270]):
         q = planner.ik(p, Rotation.from_euler("z", yaw).as_matrix() @ R, q_now)
         assert q is None or bool(torch.all((q >= lim[:, 0]) & (q <= lim[:, 1]))), (yaw, q)
+
+
+def test_the_carry_keeps_the_hand_from_dipping_between_its_ends(small_env):
+    from graspenvs.motion import min_jerk_path
+    from graspenvs.place_primitive import CARRY_MAX_DIP, CARRY_PEAK_SPEED, carry_path
+
+    # a pick-n-place carry's two ends (a lift pose and an "above" pose whose IK turned the wrist by
+    # ~3 rad): the plain joint-space move swings the hand ~10 cm below both ends
+    q0 = np.array([0.449, 0.4389, -0.3941, -2.0203, -0.4403, 2.4012, 2.0986, 0.0073, 0.0073])
+    above = torch.tensor([-0.4565, 0.9694, 0.9779, -1.5602, -0.3883, 2.2489, -0.993])
+    small_env.reset(seed=0)
+    base = small_env.unwrapped
+    base._set_robot(q0)
+    q_full = base.agent.robot.get_qpos().clone()
+
+    def heights(path):
+        return np.array([pose.p[2] for pose in base.planner.tcp_poses([q_full[0, :7], *path], q_full)])
+
+    np.testing.assert_allclose(heights([])[0], base.tcp_position()[2], atol=1e-4)  # FK = the simulator's TCP
+    plain = heights(min_jerk_path(q_full[0, :7], above, CARRY_PEAK_SPEED, 1.0 / base.control_freq))
+    assert min(plain[0], plain[-1]) - plain.min() > 0.05
+    path = carry_path(base, above)
+    z = heights(path)
+    assert torch.allclose(path[-1], above) and min(z[0], z[-1]) - z.min() <= CARRY_MAX_DIP
+    steps = torch.stack([q_full[0, :7], *path])
+    assert (steps[1:] - steps[:-1]).abs().max() * base.control_freq <= CARRY_PEAK_SPEED + 1e-5  # still gentle

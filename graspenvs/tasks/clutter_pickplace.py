@@ -63,7 +63,7 @@ class ClutterPickPlaceEnv(PlacingMixin, ClutterPickEnv):
     # grasp proposers are given only the points inside it, the place zone lies beyond y_max.
     grasp_region = (-0.40, -0.40, 0.25, 0.0)
     # the place zone as the task states it (info["place_region"]): place candidates are made for the
-    # objects whose centre lies in it (graspenvs.proposals.propose_for_phase)
+    # objects whose centre lies in it, and clear every object (grasp_models.place_proposer)
     place_region = (-0.40, 0.01, 0.25, 0.45)
     view_center = (-0.08, 0.02)
     view_distance = 1.25
